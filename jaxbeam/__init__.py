@@ -1,0 +1,61 @@
+"""jaxbeam: differentiable geometrically exact 3D beams (Simo–Reissner / Cosserat rods) in JAX."""
+
+from . import lie as lie
+from .boundary import (
+    AbstractBoundary as AbstractBoundary,
+    AbstractLoad as AbstractLoad,
+    Clamped as Clamped,
+    DistributedForce as DistributedForce,
+    DistributedTorque as DistributedTorque,
+    EndForce as EndForce,
+    EndMoment as EndMoment,
+    Free as Free,
+    Pinned as Pinned,
+)
+from .diagnostics import (
+    Energies as Energies,
+    angular_momentum as angular_momentum,
+    deformed_length as deformed_length,
+    energies as energies,
+    field_power as field_power,
+    linear_momentum as linear_momentum,
+    load_power as load_power,
+    momentum_scales as momentum_scales,
+)
+from .energy import (
+    applied_forces as applied_forces,
+    dissipative_forces as dissipative_forces,
+    elastic_energy as elastic_energy,
+    internal_forces as internal_forces,
+    kinetic_energy as kinetic_energy,
+    potential_energy as potential_energy,
+)
+from .fields import (
+    AbstractField as AbstractField,
+    DipoleSource as DipoleSource,
+    FunctionField as FunctionField,
+    PiecewiseLinearField as PiecewiseLinearField,
+    SplineField as SplineField,
+    SumField as SumField,
+    UniformField as UniformField,
+)
+from .integrators import AbstractIntegrator as AbstractIntegrator, ExplicitLGVI as ExplicitLGVI, StepStats as StepStats
+from .rod import (
+    CircularSection as CircularSection,
+    Material as Material,
+    RectangularSection as RectangularSection,
+    Rod as Rod,
+    TubeSection as TubeSection,
+    element_strains as element_strains,
+    seed_tensor as seed_tensor,
+    standard_tensor as standard_tensor,
+)
+from .scene import Drag as Drag, KelvinVoigt as KelvinVoigt, RodState as RodState, Scene as Scene
+from .simulate import SimulationError as SimulationError, Solution as Solution, simulate as simulate
+from .stability import (
+    StabilityEstimate as StabilityEstimate,
+    explicit_stability_limit as explicit_stability_limit,
+    highest_frequency as highest_frequency,
+)
+
+__version__ = "0.1.0"

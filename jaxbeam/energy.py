@@ -1,0 +1,124 @@
+"""Discrete energies of a scene and the generalised forces they produce.
+
+Energy first: elastic (2.8) with rest strains, gravity and magnetic potential (2.10), kinetic
+(2.7). Forces are the gradient of the discrete potential with rotations perturbed on the right,
+``R_j exp(hat(δθ_j))``, so torques come out as physical body-frame vectors. The magnetic torque
+``μ × Rᵀb`` and force ``(∂φb)ᵀRμ`` therefore follow from the energy with the correct sign (the
+seed's (2.43)/(3.1) print the couple with the opposite sign; its power balance (3.6) has it right).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .lie import exp_so3, log_so3
+from .rod import Rod, element_strains
+
+__all__ = [
+    "elastic_energy",
+    "gravity_energy",
+    "magnetic_energy",
+    "potential_energy",
+    "kinetic_energy",
+    "applied_forces",
+    "internal_forces",
+    "dissipative_forces",
+]
+
+
+def elastic_energy(rod: Rod, phi, R):
+    """Σ_j h_j [½(ε−ε₀)ᵀC(ε−ε₀) + ½(κ−κ₀)ᵀK(κ−κ₀)]."""
+    eps, kappa = element_strains(phi, R, rod.h)
+    de, dk = eps - rod.eps0, kappa - rod.kappa0
+    return 0.5 * jnp.sum(rod.h * (jnp.sum(rod.C * de * de, -1) + jnp.sum(rod.K * dk * dk, -1)))
+
+
+def gravity_energy(rod: Rod, gravity, phi):
+    """−Σ_j m_j gᵀφ_j (``gravity`` is the acceleration vector, e.g. (0, 0, −9.81))."""
+    return -jnp.sum(rod.node_mass() * (phi @ jnp.asarray(gravity, phi.dtype)))
+
+
+def magnetic_energy(rod: Rod, field, phi, R, t):
+    """−Σ_j b(φ_j, t)ᵀ R_j μ_j with the lumped nodal dipoles μ_j (material frame)."""
+    b = jax.vmap(field, in_axes=(0, None))(phi, t)
+    m_space = jnp.einsum("nij,nj->ni", R, rod.node_dipole())
+    return -jnp.sum(b * m_space)
+
+
+def potential_energy(scene, phi, R, t):
+    """Elastic + gravity + magnetic potential of the scene; absent terms are not traced."""
+    V = elastic_energy(scene.rod, phi, R)
+    if scene.gravity is not None:
+        V = V + gravity_energy(scene.rod, scene.gravity, phi)
+    if scene.field is not None:
+        V = V + magnetic_energy(scene.rod, scene.field, phi, R, t)
+    return V
+
+
+def kinetic_energy(rod: Rod, v, omega):
+    """Σ_j ½ m_j|v_j|² + ½ ω_jᵀ J_j ω_j (lumped; ``omega`` in the body frame)."""
+    return 0.5 * jnp.sum(rod.node_mass() * jnp.sum(v * v, -1)) + 0.5 * jnp.sum(
+        rod.node_inertia() * omega * omega
+    )
+
+
+def _perturbed(fn, phi, R):
+    """Gradient of ``fn(phi, R)`` w.r.t. ``phi`` and the right-trivialised rotation increments."""
+
+    def wrapped(phi, dtheta):
+        return fn(phi, R @ jax.vmap(exp_so3)(dtheta))
+
+    return jax.grad(wrapped, argnums=(0, 1))(phi, jnp.zeros_like(phi))
+
+
+def applied_forces(scene, phi, R, t):
+    """Nodal spatial forces ``f`` (N+1, 3) and body torques ``tau`` (N+1, 3) from the potential
+    and the external loads, at time ``t``. Constrained nodes are not masked here."""
+    g_phi, g_th = _perturbed(lambda p, r: potential_energy(scene, p, r, t), phi, R)
+    f, tau = -g_phi, -g_th
+    w = scene.rod.node_weights()
+    for load in scene.loads:
+        fl, tl = load.nodal(phi, R, t, w)
+        f, tau = f + fl, tau + tl
+    return f, tau
+
+
+def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt):
+    """Discrete Lagrange–d'Alembert dissipative forces for the step ``(φ_prev, R_prev) → (φ, R)``.
+
+    Kelvin–Voigt damping uses the strain rates ``(ε(q) − ε(q_prev))/Δt`` and ``(κ(q) − κ(q_prev))/Δt``;
+    drag uses ``(φ − φ_prev)/Δt`` and ``log(R_prevᵀR)/Δt``. Each is the gradient (right-trivialised)
+    of a quadratic pseudo-potential evaluated at ``q``, i.e. the force of the Rayleigh potential
+    (3.3) at the step's mean rates. Returns zeros when the scene has neither."""
+    if scene.damping is None and scene.drag is None:
+        return jnp.zeros_like(phi), jnp.zeros_like(phi)
+    rod = scene.rod
+    eps_p, kap_p = element_strains(phi_prev, R_prev, rod.h)
+
+    def pseudo(p, r):
+        D = 0.0
+        if scene.damping is not None:
+            eps, kap = element_strains(p, r, rod.h)
+            de, dk = eps - eps_p, kap - kap_p
+            F = jnp.broadcast_to(scene.damping.F, de.shape)
+            G = jnp.broadcast_to(scene.damping.G, dk.shape)
+            D = D + 0.5 * jnp.sum(rod.h * (jnp.sum(F * de * de, -1) + jnp.sum(G * dk * dk, -1))) / dt
+        if scene.drag is not None:
+            w = rod.node_weights()
+            dphi = p - phi_prev
+            dth = jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_prev, r))
+            c = jnp.broadcast_to(scene.drag.c, w.shape) * w
+            cr = jnp.broadcast_to(scene.drag.c_rot, w.shape) * w
+            D = D + 0.5 * (jnp.sum(c * jnp.sum(dphi * dphi, -1)) + jnp.sum(cr * jnp.sum(dth * dth, -1))) / dt
+        return D
+
+    g_phi, g_th = _perturbed(pseudo, phi, R)
+    return -g_phi, -g_th
+
+
+def internal_forces(rod: Rod, phi, R):
+    """Internal force ``n = C(ε−ε₀)`` and moment ``m = K(κ−κ₀)`` per element (N, 3), physical
+    vectors in the element's material frame (the seed's M of (2.16) is ``½ hat(m)``)."""
+    eps, kappa = element_strains(phi, R, rod.h)
+    return rod.C * (eps - rod.eps0), rod.K * (kappa - rod.kappa0)

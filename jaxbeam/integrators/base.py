@@ -1,0 +1,53 @@
+"""The integrator interface shared by every time stepper.
+
+An integrator is an immutable ``eqx.Module`` holding its settings (``dt`` and solver options).
+:func:`jaxbeam.simulate` calls
+
+* ``check(scene, state)`` once on the host before compiling (stability limits, settings), and
+* ``init(scene, state, t)`` → ``aux`` (whatever the stepper carries between steps, e.g. forces
+  evaluated at the end of the previous step), then
+* ``step(scene, state, aux, t, reference)`` → ``(state, aux, StepStats)`` inside ``lax.scan``.
+
+``reference`` is the initial state, used for ends that are held at their initial pose.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+__all__ = ["AbstractIntegrator", "StepStats"]
+
+
+class StepStats(eqx.Module):
+    """Per-step solver report: Newton ``iterations`` (the maximum over the step's solves), the final
+    relative ``residual`` and whether the step ``converged``."""
+
+    iterations: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+
+    @staticmethod
+    def ok(dtype):
+        return StepStats(jnp.asarray(0, jnp.int32), jnp.asarray(0, dtype), jnp.asarray(True))
+
+
+class AbstractIntegrator(eqx.Module):
+    """Base class of all integrators (see the module docstring for the protocol)."""
+
+    dt: eqx.AbstractVar[float]
+
+    def check(self, scene, state) -> None:
+        """Host-side validation before a rollout; raises ``ValueError`` naming the problem."""
+        return None
+
+    @abc.abstractmethod
+    def init(self, scene, state, t):
+        """Initial carried data."""
+
+    @abc.abstractmethod
+    def step(self, scene, state, aux, t, reference):
+        """Advance one step from time ``t`` to ``t + dt``."""

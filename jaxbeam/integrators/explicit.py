@@ -1,0 +1,101 @@
+"""Explicit Lie-group variational integrator (DESIGN.md §3(a)).
+
+Translation: Störmer–Verlet. Rotation of every section (Lee–Leok–McClamroch with the Cayley
+parametrisation of the relative rotation ``F_k = R_kᵀR_{k+1}``, Demoures et al. for the rod):
+
+    a = Δt (Π_k + ½Δt τ_k),   solve  a = 2/(1+|f|²) (J f + f × J f)  for f  (per node Newton),
+    R_{k+1} = R_k cay(f),     Π_{k+1} = Fᵀ(Π_k + ½Δt τ_k) + ½Δt τ_{k+1} + Δt τᵈ,
+
+with body momentum ``Π = J ω`` and torques ``τ`` from the energy. Dissipation (Kelvin–Voigt strain
+rate damping and drag) enters as the discrete Lagrange–d'Alembert end-of-step force ``Δt·fᵈ``
+computed from the step's strain increments, so no extra implicit solve is needed.
+Symplectic and momentum preserving, second order; conditionally stable (see
+:func:`jaxbeam.explicit_stability_limit`), and it needs ``|ω Δt| < π`` per node.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ..energy import applied_forces, dissipative_forces
+from ..lie import cayley
+from ..newton import newton_small
+from ..scene import RodState
+from ..stability import explicit_stability_limit
+from .base import AbstractIntegrator, StepStats
+
+__all__ = ["ExplicitLGVI"]
+
+
+def _cayley_residual(f, args):
+    a, J = args
+    Jf = J * f
+    return 2.0 / (1.0 + jnp.dot(f, f)) * (Jf + jnp.cross(f, Jf)) - a
+
+
+def solve_cayley(a, J, rtol=None, max_iter=20):
+    """Cayley vector ``f`` with ``2/(1+|f|²)(J f + f × J f) = a`` for one node (diagonal ``J``).
+    Returns ``(f, iterations, relative_residual)``."""
+    return newton_small(_cayley_residual, a / (2 * J), (a, J), rtol=rtol, max_iter=max_iter)
+
+
+class ExplicitLGVI(AbstractIntegrator):
+    """Explicit Lie-group variational integrator with time step ``dt``.
+
+    ``rtol``/``max_iter`` control the per-node Cayley Newton solve (default ``10·eps``);
+    ``check_stability`` makes :func:`jaxbeam.simulate` refuse a ``dt`` above the estimated stability
+    limit (the error reports the estimate); ``newton_tol`` is the relative residual above which a
+    step counts as unconverged."""
+
+    dt: float
+    rtol: float | None = None
+    max_iter: int = 20
+    check_stability: bool = True
+    newton_tol: float | None = None
+
+    def check(self, scene, state):
+        if not self.dt > 0:
+            raise ValueError(f"dt must be positive; got {self.dt}")
+        if self.check_stability:
+            est = explicit_stability_limit(scene, state)
+            if self.dt > est.dt_max:
+                raise ValueError(
+                    f"dt = {self.dt:.3g} s exceeds the explicit stability estimate "
+                    f"dt_max = {est.dt_max:.3g} s (highest mode ω_max = {est.omega_max:.3g} rad/s; "
+                    f"analytic bound 0.9·min(h/c, 2√(ρI/kGA)) = {est.dt_formula:.3g} s). Reduce dt, "
+                    "or use an implicit integrator (GeneralizedAlpha) for large steps; pass "
+                    "check_stability=False to run anyway."
+                )
+
+    def init(self, scene, state, t):
+        return applied_forces(scene, state.phi, state.R, t)
+
+    def step(self, scene, state, aux, t, reference):
+        dt = jnp.asarray(self.dt, state.phi.dtype)
+        rod = scene.rod
+        m = rod.node_mass()[:, None]
+        J = rod.node_inertia()
+        rfree = jnp.asarray(scene.rotation_free())
+        f, tau = aux
+        # translation: half kick + drift
+        p_half = m * state.v + 0.5 * dt * f
+        phi1 = state.phi + dt * p_half / m
+        # rotation: implicit Cayley equation per node (constrained nodes get a = 0)
+        Pi_half = J * state.omega + 0.5 * dt * tau
+        a = jnp.where(rfree[:, None], dt * Pi_half, 0.0)
+        fc, iters, res = jax.vmap(lambda a_, J_: solve_cayley(a_, J_, self.rtol, self.max_iter))(a, J)
+        F = jax.vmap(cayley)(fc)
+        R1 = state.R @ F
+        t1 = t + dt
+        q1 = scene.apply_boundary(RodState(phi1, R1, state.v, state.omega), t1, reference)
+        f1, tau1 = applied_forces(scene, q1.phi, q1.R, t1)
+        fd, taud = dissipative_forces(scene, q1.phi, q1.R, state.phi, state.R, dt)
+        p1 = p_half + 0.5 * dt * f1 + dt * fd
+        Pi1 = jnp.einsum("nji,nj->ni", F, Pi_half) + 0.5 * dt * tau1 + dt * taud
+        new = scene.apply_boundary(RodState(q1.phi, q1.R, p1 / m, Pi1 / J), t1, reference)
+        tol = self.newton_tol if self.newton_tol is not None else 1e3 * float(jnp.finfo(dt.dtype).eps)
+        rmax = jnp.max(jnp.where(rfree, res, 0.0))
+        stats = StepStats(jnp.max(jnp.where(rfree, iters, 0)), rmax, rmax <= tol)
+        return new, (f1, tau1), stats

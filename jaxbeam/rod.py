@@ -1,0 +1,365 @@
+"""Rod definition: rest geometry, per-element section and material data, magnetisation.
+
+Nodes ``j = 0..N`` carry ``(φ_j, R_j)``; element ``j`` joins nodes ``j`` and ``j+1``. Every
+property is per element, so it may vary along the rod. Standard tensors are used (DESIGN.md §1):
+
+* ``C = diag(EA, k·GA_y, k·GA_z)`` (stretch/shear stiffness, N),
+* ``K = diag(GJ, EI_y, EI_z)`` (twist/bending stiffness, N·m²),
+* ``rhoA`` (kg/m) and ``rhoJ = ρ·(I_p, I_y, I_z)`` (kg·m, the standard section inertia per length),
+* ``mu``: magnetic dipole moment per unit length in the material frame (A·m); the seed's ``m ϱ₀``.
+
+The seed writes rotational inertia and bending stiffness with non-standard tensors
+``J = ½tr(J_s)I − J_s`` (2.21); :func:`seed_tensor` / :func:`standard_tensor` convert.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._checks import check_finite, check_nonnegative, check_positive, check_rotations
+from .lie import exp_so3, log_so3
+
+__all__ = [
+    "Rod",
+    "Material",
+    "CircularSection",
+    "TubeSection",
+    "RectangularSection",
+    "seed_tensor",
+    "standard_tensor",
+    "element_strains",
+    "nodal_weights",
+]
+
+
+def seed_tensor(S):
+    """The seed's non-standard tensor (2.21): ``½ tr(S) I − S`` for a standard tensor ``S``."""
+    S = jnp.asarray(S)
+    return 0.5 * jnp.trace(S, axis1=-2, axis2=-1)[..., None, None] * jnp.eye(3, dtype=S.dtype) - S
+
+
+def standard_tensor(J):
+    """Inverse of :func:`seed_tensor`: ``tr(J) I − J``."""
+    J = jnp.asarray(J)
+    return jnp.trace(J, axis1=-2, axis2=-1)[..., None, None] * jnp.eye(3, dtype=J.dtype) - J
+
+
+class Material(eqx.Module):
+    """Linear elastic isotropic material: Young's modulus ``E`` (Pa), density ``rho`` (kg/m³) and
+    either Poisson's ratio ``nu`` or shear modulus ``G`` (Pa). Scalars or per-element arrays."""
+
+    E: jax.Array
+    G: jax.Array
+    rho: jax.Array
+
+    def __init__(self, E, rho, nu=None, G=None):
+        if (nu is None) == (G is None):
+            raise ValueError("Material needs exactly one of nu (Poisson ratio) or G (shear modulus)")
+        check_positive("E (Young's modulus)", E)
+        check_positive("rho (density)", rho)
+        if nu is not None:
+            a = np.asarray(nu) if not isinstance(nu, jax.core.Tracer) else None
+            if a is not None and (np.any(a <= -1) or np.any(a >= 0.5 + 1e-12)):
+                raise ValueError(f"nu (Poisson ratio) must lie in (-1, 0.5]; got {nu}")
+            G = jnp.asarray(E) / (2 * (1 + jnp.asarray(nu)))
+        check_positive("G (shear modulus)", G)
+        self.E, self.G, self.rho = jnp.asarray(E), jnp.asarray(G), jnp.asarray(rho)
+
+
+class CircularSection(eqx.Module):
+    """Solid circle of radius ``radius`` (m)."""
+
+    radius: jax.Array
+
+    def __check_init__(self):
+        check_positive("radius", self.radius)
+
+    def properties(self):
+        r = jnp.asarray(self.radius)
+        A = jnp.pi * r**2
+        I = jnp.pi * r**4 / 4
+        return A, I, I, 2 * I  # A, I_y, I_z, torsion constant J_t
+
+
+class TubeSection(eqx.Module):
+    """Circular tube, outer radius ``outer_radius`` > inner radius ``inner_radius`` ≥ 0 (m)."""
+
+    outer_radius: jax.Array
+    inner_radius: jax.Array
+
+    def __check_init__(self):
+        check_positive("outer_radius", self.outer_radius)
+        check_nonnegative("inner_radius", self.inner_radius)
+        a, b = np.asarray(self.outer_radius), np.asarray(self.inner_radius)
+        if np.any(b >= a):
+            raise ValueError(f"inner_radius ({b}) must be smaller than outer_radius ({a})")
+
+    def properties(self):
+        ro, ri = jnp.asarray(self.outer_radius), jnp.asarray(self.inner_radius)
+        A = jnp.pi * (ro**2 - ri**2)
+        I = jnp.pi * (ro**4 - ri**4) / 4
+        return A, I, I, 2 * I
+
+
+class RectangularSection(eqx.Module):
+    """Rectangle of width ``width`` along the material y axis and height ``height`` along z (m).
+
+    Torsion constant from the classical series approximation (Roark):
+    ``J_t = a b³ (1/3 − 0.21 (b/a)(1 − b⁴/(12 a⁴)))`` with ``a ≥ b`` the half-free sides."""
+
+    width: jax.Array
+    height: jax.Array
+
+    def __check_init__(self):
+        check_positive("width", self.width)
+        check_positive("height", self.height)
+
+    def properties(self):
+        w, t = jnp.asarray(self.width), jnp.asarray(self.height)
+        A = w * t
+        I_y = w * t**3 / 12  # bending about material y (deflection along z)
+        I_z = t * w**3 / 12
+        a, b = jnp.maximum(w, t), jnp.minimum(w, t)
+        J_t = a * b**3 * (1.0 / 3 - 0.21 * (b / a) * (1 - b**4 / (12 * a**4)))
+        return A, I_y, I_z, J_t
+
+
+def _per_element(name, x, n, dtype, width=None):
+    x = jnp.asarray(x, dtype=dtype)
+    shape = (n,) if width is None else (n, width)
+    try:
+        return jnp.broadcast_to(x, shape)
+    except ValueError:
+        raise ValueError(f"{name} must be a scalar or have shape {shape}; got {x.shape}") from None
+
+
+def nodal_weights(h):
+    """Voronoi lengths of the nodes, ``(h_{j-1} + h_j)/2``, shape ``(N+1,)``."""
+    return _lump(h)
+
+
+def element_strains(phi, R, h):
+    """Discrete strains of every element: ``(ε, κ)``, each ``(N, 3)``, in the material frame.
+
+    ``λ_j = R_jᵀR_{j+1}``, ``κ_j = log(λ_j)/h_j``; ``ε_j = R_{j+½}ᵀ(φ_{j+1} − φ_j)/h_j`` with the
+    geodesic midpoint ``R_{j+½} = R_j exp(½ log λ_j)`` (second order and frame indifferent)."""
+    lam = jnp.einsum("nji,njk->nik", R[:-1], R[1:])
+    theta = jax.vmap(log_so3)(lam)
+    Rmid = R[:-1] @ jax.vmap(exp_so3)(0.5 * theta)
+    d = (phi[1:] - phi[:-1]) / h[:, None]
+    eps = jnp.einsum("nji,nj->ni", Rmid, d)
+    return eps, theta / h[:, None]
+
+
+class Rod(eqx.Module):
+    """A discretised Cosserat rod (see the module docstring for the meaning of each field).
+
+    Build it with :meth:`Rod.straight` or :meth:`Rod.from_rest_shape`; the default constructor
+    takes every per-element array explicitly."""
+
+    rest_phi: jax.Array  # (N+1, 3) rest centreline
+    rest_R: jax.Array  # (N+1, 3, 3) rest section frames
+    h: jax.Array  # (N,) rest element lengths
+    C: jax.Array  # (N, 3)  EA, kGA_y, kGA_z
+    K: jax.Array  # (N, 3)  GJ, EI_y, EI_z
+    rhoA: jax.Array  # (N,)
+    rhoJ: jax.Array  # (N, 3)  ρ(I_p, I_y, I_z)
+    eps0: jax.Array  # (N, 3) rest strains
+    kappa0: jax.Array  # (N, 3) rest curvatures
+    mu: jax.Array  # (N, 3) dipole moment per length, material frame (A·m)
+    allow_zero_stiffness: bool = eqx.field(static=True, default=False)
+
+    def __check_init__(self):
+        n = self.h.shape[0]
+        if n < 1:
+            raise ValueError("a rod needs at least one element (n_elements >= 1)")
+        for name, arr, shape in [
+            ("rest_phi", self.rest_phi, (n + 1, 3)),
+            ("rest_R", self.rest_R, (n + 1, 3, 3)),
+            ("C", self.C, (n, 3)),
+            ("K", self.K, (n, 3)),
+            ("rhoA", self.rhoA, (n,)),
+            ("rhoJ", self.rhoJ, (n, 3)),
+            ("eps0", self.eps0, (n, 3)),
+            ("kappa0", self.kappa0, (n, 3)),
+            ("mu", self.mu, (n, 3)),
+        ]:
+            if arr.shape[-len(shape):] != shape:
+                raise ValueError(f"{name} must have shape {shape}; got {arr.shape}")
+        check_positive("h (element rest length)", self.h)
+        stiff = check_nonnegative if self.allow_zero_stiffness else check_positive
+        stiff("C (stretch/shear stiffness EA, kGA)", self.C)
+        stiff("K (twist/bending stiffness GJ, EI)", self.K)
+        check_positive("rhoA (mass per length)", self.rhoA)
+        check_positive("rhoJ (rotary inertia per length)", self.rhoJ)
+        check_rotations("rest_R", self.rest_R)
+        for name in ("rest_phi", "eps0", "kappa0", "mu"):
+            check_finite(name, getattr(self, name))
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_rest_shape(
+        cls,
+        rest_phi,
+        rest_R,
+        *,
+        EA,
+        GA,
+        GJ,
+        EI,
+        rhoA,
+        rhoJ,
+        GA_z=None,
+        EI_z=None,
+        mu=0.0,
+        allow_zero_stiffness=False,
+    ):
+        """Rod from a rest centreline ``(N+1, 3)`` and rest frames ``(N+1, 3, 3)``.
+
+        Every property is a scalar or per element ``(N,)``. ``GA`` (shear along y, already
+        including the shear correction factor) and ``EI`` (bending about y) also serve for z unless
+        ``GA_z`` / ``EI_z`` are given. ``rhoJ`` is scalar/``(N,)`` (then taken as the polar value
+        ``ρ(I_y+I_z)`` split evenly) or ``(N, 3)``. Rest strains are computed with the same
+        discrete strain map as the dynamics, so the rest shape is exactly stress free."""
+        rest_phi = jnp.asarray(rest_phi)
+        dtype = jnp.result_type(rest_phi.dtype, float)
+        rest_phi = rest_phi.astype(dtype)
+        rest_R = jnp.asarray(rest_R, dtype)
+        check_finite("rest_phi", rest_phi)
+        check_rotations("rest_R", rest_R)
+        if rest_phi.ndim != 2 or rest_phi.shape[1] != 3 or rest_phi.shape[0] < 2:
+            raise ValueError(f"rest_phi must have shape (N+1, 3) with N >= 1; got {rest_phi.shape}")
+        n = rest_phi.shape[0] - 1
+        h = jnp.linalg.norm(rest_phi[1:] - rest_phi[:-1], axis=-1)
+        check_positive("h (element rest length; coincident rest nodes?)", h)
+        eps0, kappa0 = element_strains(rest_phi, rest_R, h)
+        GA = jnp.stack([_per_element("GA", GA, n, dtype), _per_element("GA_z", GA if GA_z is None else GA_z, n, dtype)], -1)
+        EI = jnp.stack([_per_element("EI", EI, n, dtype), _per_element("EI_z", EI if EI_z is None else EI_z, n, dtype)], -1)
+        C = jnp.concatenate([_per_element("EA", EA, n, dtype)[:, None], GA], -1)
+        K = jnp.concatenate([_per_element("GJ", GJ, n, dtype)[:, None], EI], -1)
+        if jnp.ndim(rhoJ) < 2:
+            rj = _per_element("rhoJ", rhoJ, n, dtype)
+            rhoJ = jnp.stack([rj, 0.5 * rj, 0.5 * rj], -1)
+        rhoJ = _per_element("rhoJ", rhoJ, n, dtype, 3)
+        mu = _per_element("mu", mu, n, dtype, 3)
+        return cls(
+            rest_phi=rest_phi,
+            rest_R=rest_R,
+            h=h,
+            C=C,
+            K=K,
+            rhoA=_per_element("rhoA", rhoA, n, dtype),
+            rhoJ=rhoJ,
+            eps0=eps0,
+            kappa0=kappa0,
+            mu=mu,
+            allow_zero_stiffness=allow_zero_stiffness,
+        )
+
+    @classmethod
+    def straight(
+        cls,
+        length,
+        n_elements,
+        section,
+        material,
+        *,
+        shear_correction=1.0,
+        mu=0.0,
+        origin=(0.0, 0.0, 0.0),
+        direction=(1.0, 0.0, 0.0),
+        dtype=None,
+    ):
+        """Straight rod of rest length ``length`` along ``direction`` from ``origin``, ``n_elements``
+        equal elements, section and material possibly varying per element.
+
+        The material frame is ``e_x`` along the rod; for ``direction = e_x`` the rest frames are the
+        identity. ``mu`` is the dipole moment per length (A·m) in the material frame: a scalar
+        ``M·A`` gives an axial magnetisation, or pass ``(3,)`` / ``(N, 3)``."""
+        if not isinstance(n_elements, (int, np.integer)) or n_elements < 1:
+            raise ValueError(f"n_elements must be a positive integer; got {n_elements!r}")
+        check_positive("length", length)
+        dtype = dtype or jnp.result_type(float)
+        d = np.asarray(direction, dtype=float)
+        if d.shape != (3,) or np.linalg.norm(d) == 0:
+            raise ValueError(f"direction must be a non-zero 3-vector; got {direction}")
+        d = d / np.linalg.norm(d)
+        # rest frame: rotation taking e_x to d (minimal rotation)
+        ex = np.array([1.0, 0, 0])
+        axis = np.cross(ex, d)
+        s, c = np.linalg.norm(axis), float(np.dot(ex, d))
+        if s < 1e-12:
+            R0 = np.eye(3) if c > 0 else np.diag([-1.0, -1.0, 1.0])
+        else:
+            R0 = np.asarray(exp_so3(jnp.asarray(axis / s * np.arctan2(s, c))))
+        x = jnp.linspace(0.0, 1.0, n_elements + 1, dtype=dtype) * jnp.asarray(length, dtype)
+        rest_phi = jnp.asarray(origin, dtype) + x[:, None] * jnp.asarray(d, dtype)
+        rest_R = jnp.broadcast_to(jnp.asarray(R0, dtype), (n_elements + 1, 3, 3))
+        A, I_y, I_z, J_t = section.properties()
+        E, G, rho = material.E, material.G, material.rho
+        if jnp.ndim(mu) == 0:
+            mu = jnp.asarray([1.0, 0.0, 0.0], dtype) * jnp.asarray(mu, dtype)
+        k = jnp.asarray(shear_correction, dtype)
+        return cls.from_rest_shape(
+            rest_phi,
+            rest_R,
+            EA=E * A,
+            GA=k * G * A,
+            GJ=G * J_t,
+            EI=E * I_y,
+            EI_z=E * I_z,
+            rhoA=rho * A,
+            rhoJ=jnp.stack(jnp.broadcast_arrays(*(jnp.broadcast_to(x, (n_elements,)) for x in (rho * (I_y + I_z), rho * I_y, rho * I_z))), -1),
+            mu=mu,
+        )
+
+    # ------------------------------------------------------------------ derived quantities
+    @property
+    def n_elements(self) -> int:
+        return self.h.shape[-1]
+
+    @property
+    def n_nodes(self) -> int:
+        return self.h.shape[-1] + 1
+
+    @property
+    def length(self):
+        return jnp.sum(self.h, axis=-1)
+
+    @property
+    def dtype(self):
+        return self.h.dtype
+
+    def node_weights(self):
+        """Voronoi length of each node (N+1,)."""
+        return nodal_weights(self.h)
+
+    def node_mass(self):
+        """Lumped nodal masses (N+1,) kg."""
+        return _lump(self.rhoA * self.h)
+
+    def node_inertia(self):
+        """Lumped nodal rotary inertias (N+1, 3) kg·m², material frame, principal axes."""
+        return _lump(self.rhoJ * self.h[:, None])
+
+    def node_dipole(self):
+        """Lumped nodal magnetic dipoles (N+1, 3) A·m², material frame."""
+        return _lump(self.mu * self.h[:, None])
+
+    def arc_length(self):
+        """Rest arc-length coordinate of the nodes (N+1,)."""
+        return jnp.concatenate([jnp.zeros((1,), self.h.dtype), jnp.cumsum(self.h)])
+
+    def with_(self, **changes):
+        """A copy with some fields replaced (``eqx.tree_at`` in one call)."""
+        names = list(changes)
+        return eqx.tree_at(lambda r: [getattr(r, k) for k in names], self, [changes[k] for k in names])
+
+
+def _lump(x):
+    """Element quantity (N, ...) split half-and-half onto the nodes (N+1, ...)."""
+    z = jnp.zeros((1,) + x.shape[1:], x.dtype)
+    return 0.5 * (jnp.concatenate([x, z]) + jnp.concatenate([z, x]))

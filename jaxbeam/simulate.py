@@ -1,0 +1,216 @@
+"""Rollouts: a scene and an integrator in, states at the requested save times out.
+
+The whole rollout is one ``lax.scan`` (compiled once per scene structure and step count); save
+times are step multiples, states are stored only at chunk ends, and with ``checkpoint=True`` each
+chunk's steps are rematerialised in reverse mode in √-sized blocks, so gradient memory grows like
+√T rather than T. A non-finite state or an unconverged solve is recorded with its step; by default
+:func:`simulate` then raises :class:`SimulationError` naming the step, the time and a remedy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._checks import concrete
+from .integrators.base import AbstractIntegrator, StepStats
+from .scene import RodState, Scene
+
+__all__ = ["simulate", "Solution", "SimulationError", "save_steps"]
+
+
+class SimulationError(RuntimeError):
+    """A rollout produced a non-finite state or a solve did not converge."""
+
+
+class Solution(eqx.Module):
+    """Result of :func:`simulate`.
+
+    ``ts`` (S,), ``states`` (a :class:`RodState` with a leading save axis S), per-save solver
+    statistics over the steps since the previous save (``iterations``: max Newton iterations,
+    ``residual``: max relative residual, ``converged``: all steps converged), ``failed_step``
+    (first step whose state is not finite, −1 if none) and ``unconverged_step`` (first step whose
+    solve did not converge, −1 if none)."""
+
+    ts: jax.Array
+    states: RodState
+    iterations: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+    failed_step: jax.Array
+    unconverged_step: jax.Array
+    dt: float = eqx.field(static=True)
+    t0: float = eqx.field(static=True)
+
+    @property
+    def tip(self):
+        """Tip (x = ℓ) positions at the save times, (S, 3)."""
+        return self.states.phi[..., -1, :]
+
+
+def save_steps(dt, t0, ts):
+    """Step indices of save times ``ts`` (must lie on the step grid t0 + k·dt)."""
+    ts = np.asarray(ts, dtype=float)
+    k = np.rint((ts - t0) / dt).astype(int)
+    if np.any(k < 0) or np.any(np.diff(k) < 0):
+        raise ValueError("save times must be ascending and not before t0")
+    err = np.abs(t0 + k * dt - ts)
+    if np.any(err > 1e-6 * dt + 1e-12 * np.abs(ts)):
+        i = int(np.argmax(err))
+        raise ValueError(f"save time {ts[i]} is not a multiple of dt = {dt} from t0 = {t0}")
+    return k
+
+
+def _aggregate(a: StepStats, b: StepStats):
+    return StepStats(
+        jnp.maximum(a.iterations, b.iterations), jnp.maximum(a.residual, b.residual), a.converged & b.converged
+    )
+
+
+def _scan_steps(body, carry, n, checkpoint):
+    """Run ``body`` n times; with ``checkpoint`` in √n blocks, each rematerialised in reverse mode."""
+    if n == 0:
+        return carry
+    run = lambda c, k: jax.lax.scan(lambda c, _: (body(c), None), c, None, length=k)[0]
+    if not checkpoint or n < 16:
+        return run(carry, n)
+    b = int(math.ceil(math.sqrt(n)))
+    a, r = divmod(n, b)
+    block = jax.checkpoint(lambda c: run(c, b))
+    carry = jax.lax.scan(lambda c, _: (block(c), None), carry, None, length=a)[0]
+    return run(carry, r) if r else carry
+
+
+@eqx.filter_jit
+def _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint):
+    dtype = state0.phi.dtype
+    dt = jnp.asarray(integrator.dt, dtype)
+    t0 = jnp.asarray(t0, dtype)
+    aux0 = integrator.init(scene, state0, t0)
+
+    def one_step(c):
+        state, aux, k, agg, bad, unconv = c
+        t = t0 + k.astype(dtype) * dt
+        state, aux, st = integrator.step(scene, state, aux, t, state0)
+        k1 = k + 1
+        finite = jnp.all(jnp.isfinite(state.phi)) & jnp.all(jnp.isfinite(state.omega)) & jnp.all(jnp.isfinite(state.R))
+        bad = jnp.where((bad < 0) & ~finite, k1, bad)
+        unconv = jnp.where((unconv < 0) & ~st.converged, k1, unconv)
+        return state, aux, k1, _aggregate(agg, st), bad, unconv
+
+    def chunk_fn(c, _):
+        state, aux, k, _, bad, unconv = c
+        c = (state, aux, k, StepStats.ok(dtype), bad, unconv)
+        c = _scan_steps(one_step, c, chunk, checkpoint)
+        return c, (c[0], c[3])
+
+    neg = jnp.asarray(-1, jnp.int32)
+    c0 = (state0, aux0, jnp.asarray(0, jnp.int32), StepStats.ok(dtype), neg, neg)
+    cN, (states, stats) = jax.lax.scan(chunk_fn, c0, None, length=n_chunks)
+    return states, stats, cN[4], cN[5]
+
+
+def simulate(
+    scene: Scene,
+    integrator: AbstractIntegrator,
+    state0: RodState | None = None,
+    *,
+    t1: float,
+    t0: float = 0.0,
+    ts=None,
+    save_every: int | None = None,
+    checkpoint: bool = True,
+    throw: bool = True,
+) -> Solution:
+    """Roll out ``scene`` with ``integrator`` from ``state0`` (default: rest) over ``[t0, t1]``.
+
+    Save times: ``ts`` (on the step grid), or every ``save_every`` steps, or only ``t1``. The
+    initial state is included when ``t0`` is among the save times. ``throw=False`` returns the
+    :class:`Solution` with ``failed_step``/``unconverged_step`` set instead of raising.
+    Works under ``jax.jit``/``jax.vmap``/``jax.grad`` (then errors are raised by
+    ``eqx.error_if`` with a message that cannot include the step: inspect the Solution)."""
+    if state0 is None:
+        state0 = scene.initial_state()
+    elif concrete(state0.phi) is not None:
+        state0.check("state0")
+    dt = float(integrator.dt)
+    n_total = int(round((t1 - t0) / dt))
+    if n_total < 1 or abs(t0 + n_total * dt - t1) > 1e-6 * dt + 1e-12 * abs(t1):
+        raise ValueError(f"t1 - t0 = {t1 - t0} must be a positive multiple of dt = {dt}")
+    if ts is not None:
+        k = save_steps(dt, t0, ts)
+    elif save_every is not None:
+        if save_every < 1 or n_total % save_every:
+            raise ValueError(f"save_every = {save_every} must divide the number of steps {n_total}")
+        k = np.arange(0, n_total + 1, save_every)
+    else:
+        k = np.array([n_total])
+    if k[-1] > n_total:
+        raise ValueError(f"save time beyond t1 = {t1}")
+    nz = k[k > 0]
+    chunk = int(np.gcd.reduce(nz)) if nz.size else n_total
+    n_chunks = int(k[-1] // chunk) if nz.size else 0
+    if concrete(state0.phi) is not None:
+        integrator.check(scene, state0)
+    if n_chunks > 0:
+        states, stats, bad, unconv = _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint)
+    else:
+        states, stats = None, None
+        bad = unconv = jnp.asarray(-1, jnp.int32)
+    # states after chunk c are at step (c+1)·chunk; the initial state is step 0
+    all_states = _prepend(state0, states)
+    idx = k // chunk
+    pick = lambda a: a[idx]
+    z = StepStats.ok(state0.phi.dtype)
+    all_stats = _prepend(z, stats)
+    sol = Solution(
+        ts=jnp.asarray(t0 + k * dt, state0.phi.dtype),
+        states=jax.tree.map(pick, all_states),
+        iterations=all_stats.iterations[idx],
+        residual=all_stats.residual[idx],
+        converged=all_stats.converged[idx],
+        failed_step=bad,
+        unconverged_step=unconv,
+        dt=dt,
+        t0=float(t0),
+    )
+    if throw:
+        sol = _raise_on_failure(sol, scene, integrator)
+    return sol
+
+
+def _prepend(first, rest):
+    if rest is None:
+        return jax.tree.map(lambda a: a[None], first)
+    return jax.tree.map(lambda a, b: jnp.concatenate([a[None].astype(b.dtype), b]), first, rest)
+
+
+def _raise_on_failure(sol, scene, integrator):
+    bad, unconv = concrete(sol.failed_step), concrete(sol.unconverged_step)
+    if bad is None or unconv is None:  # traced: cannot format the step into the message
+        states = eqx.error_if(
+            sol.states, (sol.failed_step >= 0) | (sol.unconverged_step >= 0),
+            "jaxbeam rollout produced a non-finite state or an unconverged solve; rerun with "
+            "throw=False and read Solution.failed_step / unconverged_step for the step and time",
+        )
+        return eqx.tree_at(lambda s: s.states, sol, states)
+    dt, t0 = sol.dt, sol.t0
+    if int(unconv) >= 0 and (int(bad) < 0 or int(unconv) <= int(bad)):
+        k = int(unconv)
+        raise SimulationError(
+            f"{type(integrator).__name__}: solve did not converge at step {k} (t = {t0 + k * dt:.6g} s). "
+            "Remedy: reduce dt (rotation per step must stay below a half turn for the explicit "
+            "integrator), or raise max_iter; throw=False returns the partial Solution."
+        )
+    if int(bad) >= 0:
+        k = int(bad)
+        raise SimulationError(
+            f"{type(integrator).__name__}: non-finite state (NaN or inf) at step {k} "
+            f"(t = {t0 + k * dt:.6g} s) with dt = {dt:.3g} s. Remedy: reduce dt (see "
+            "jaxbeam.explicit_stability_limit), add damping, or use an implicit integrator."
+        )
+    return sol
