@@ -58,4 +58,6 @@ from .stability import (
     highest_frequency as highest_frequency,
 )
 
+from .cases import case_scene as case_scene, cases_dir as cases_dir, load_case as load_case
+
 __version__ = "0.1.0"

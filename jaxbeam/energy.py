@@ -9,6 +9,7 @@ seed's (2.43)/(3.1) print the couple with the opposite sign; its power balance (
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -27,6 +28,7 @@ __all__ = [
 ]
 
 
+@jax.jit
 def elastic_energy(rod: Rod, phi, R):
     """Σ_j h_j [½(ε−ε₀)ᵀC(ε−ε₀) + ½(κ−κ₀)ᵀK(κ−κ₀)]."""
     eps, kappa = element_strains(phi, R, rod.h)
@@ -56,6 +58,7 @@ def potential_energy(scene, phi, R, t):
     return V
 
 
+@jax.jit
 def kinetic_energy(rod: Rod, v, omega):
     """Σ_j ½ m_j|v_j|² + ½ ω_jᵀ J_j ω_j (lumped; ``omega`` in the body frame)."""
     return 0.5 * jnp.sum(rod.node_mass() * jnp.sum(v * v, -1)) + 0.5 * jnp.sum(
@@ -72,6 +75,7 @@ def _perturbed(fn, phi, R):
     return jax.grad(wrapped, argnums=(0, 1))(phi, jnp.zeros_like(phi))
 
 
+@eqx.filter_jit
 def applied_forces(scene, phi, R, t):
     """Nodal spatial forces ``f`` (N+1, 3) and body torques ``tau`` (N+1, 3) from the potential
     and the external loads, at time ``t``. Constrained nodes are not masked here."""

@@ -141,6 +141,7 @@ def nodal_weights(h):
     return _lump(h)
 
 
+@jax.jit
 def element_strains(phi, R, h):
     """Discrete strains of every element: ``(ε, κ)``, each ``(N, 3)``, in the material frame.
 
@@ -173,6 +174,11 @@ class Rod(eqx.Module):
     allow_zero_stiffness: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
+        self.validate()
+
+    def validate(self):
+        """Check shapes and physical ranges (concrete values only); raise ``ValueError`` naming
+        the field. Returns the rod."""
         n = self.h.shape[0]
         if n < 1:
             raise ValueError("a rod needs at least one element (n_elements >= 1)")
@@ -198,6 +204,7 @@ class Rod(eqx.Module):
         check_rotations("rest_R", self.rest_R)
         for name in ("rest_phi", "eps0", "kappa0", "mu"):
             check_finite(name, getattr(self, name))
+        return self
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -356,7 +363,8 @@ class Rod(eqx.Module):
     def with_(self, **changes):
         """A copy with some fields replaced (``eqx.tree_at`` in one call)."""
         names = list(changes)
-        return eqx.tree_at(lambda r: [getattr(r, k) for k in names], self, [changes[k] for k in names])
+        vals = [jnp.asarray(changes[k], self.dtype) for k in names]
+        return eqx.tree_at(lambda r: [getattr(r, k) for k in names], self, vals).validate()
 
 
 def _lump(x):
