@@ -11,10 +11,12 @@ from __future__ import annotations
 
 from functools import partial
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-__all__ = ["newton_small"]
+__all__ = ["newton_small", "newton_block", "NewtonStats"]
 
 
 def _iterate(residual, x0, args, rtol, max_iter):
@@ -63,3 +65,99 @@ def newton_small(residual, x0, args, *, rtol=None, max_iter=20):
         rtol = 10 * float(jnp.finfo(jnp.result_type(x0)).eps)
     x, k, rel = _solve(residual, x0, args, rtol, max_iter)
     return x, jax.lax.stop_gradient(k).astype(jnp.int32), jax.lax.stop_gradient(rel)
+
+
+# ---------------------------------------------------------------------------------------------
+# Global Newton on a rod: block-tridiagonal Jacobian, line search, implicit derivatives
+# ---------------------------------------------------------------------------------------------
+
+
+class NewtonStats(eqx.Module):
+    """Report of :func:`newton_block`: ``iterations``; ``residual``, the final max-norm of the
+    residual relative to the initial one; ``converged``; ``linear_ok`` (False when a block LU
+    broke down)."""
+
+    iterations: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+    linear_ok: jax.Array
+
+
+def _newton_loop(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps):
+    from .blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
+
+    r0 = residual(d0, base0, args)
+    n0 = jnp.max(jnp.abs(r0))
+    tol = jnp.maximum(rtol * n0, atol)
+
+    def cond(c):
+        base, r, k, lin = c
+        return (jnp.max(jnp.abs(r)) > tol) & (k < max_iter) & lin
+
+    def body(c):
+        base, r, k, lin = c
+        J = assemble_block_tridiagonal(lambda d: residual(d, base, args), d0)
+        dx, lin_ok = block_tridiagonal_solve(J, -r)
+        dx = jnp.where(lin_ok, dx, 0.0)
+        nr = jnp.max(jnp.abs(r))
+
+        # backtracking on the residual max-norm: α = 1, ½, ¼, … until it decreases
+        def ls_cond(s):
+            a, rn, i = s
+            return ~(jnp.max(jnp.abs(rn)) < nr) & (i < ls_steps)
+
+        def ls_body(s):
+            a, rn, i = s
+            a = 0.5 * a
+            return a, residual(a * dx, base, args), i + 1
+
+        one = jnp.ones((), r.dtype)
+        a, _, _ = jax.lax.while_loop(ls_cond, ls_body, (one, residual(dx, base, args), 0))
+        new = retract(base, a * dx)
+        return new, residual(d0, new, args), k + 1, lin & lin_ok
+
+    init = (base0, r0, jnp.asarray(0), jnp.asarray(True))
+    base, r, k, lin = jax.lax.while_loop(cond, body, init)
+    res = jnp.max(jnp.abs(r))
+    conv = (res <= tol) & jnp.all(jnp.isfinite(r)) & lin
+    rel = res / jnp.maximum(n0, jnp.finfo(r.dtype).tiny)
+    return base, NewtonStats(k, rel, conv, lin)
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 5, 6, 7, 8))
+def _newton_block(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps):
+    return _newton_loop(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps)
+
+
+@_newton_block.defjvp
+def _newton_block_jvp(residual, retract, rtol, atol, max_iter, ls_steps, primals, tangents):
+    from .blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
+
+    base0, args, d0 = primals
+    _, dargs, _ = tangents
+    base, stats = _newton_block(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps)
+    J = assemble_block_tridiagonal(lambda d: residual(d, base, args), d0)
+    _, dr = jax.jvp(lambda a: residual(d0, base, a), (args,), (dargs,))
+    ddelta, _ = block_tridiagonal_solve(J, -dr)
+    _, dbase = jax.jvp(lambda d: retract(base, d), (d0,), (ddelta,))
+    zero_stats = jax.tree.map(lambda x: jnp.zeros_like(x) if jnp.issubdtype(x.dtype, jnp.inexact)
+                              else np.zeros(x.shape, jax.dtypes.float0), stats)
+    return (base, stats), (dbase, zero_stats)
+
+
+def newton_block(residual, retract, base0, args, d0, *, rtol=None, atol=0.0, max_iter=30, ls_steps=12):
+    """Newton's method for a rod-shaped problem with a block-tridiagonal Jacobian.
+
+    ``residual(delta, base, args)`` maps an increment ``delta`` (n, b) about the configuration
+    ``base`` (any pytree, e.g. positions and rotations) to a residual (n, b) in which block i
+    depends only on blocks i−1, i, i+1 of ``delta``; ``retract(base, delta)`` applies an increment
+    (e.g. ``φ + dφ``, ``R exp(dθ)``); ``d0`` is the zero increment. Each iteration assembles the
+    Jacobian with coloured JVPs, solves it by O(n) block LU, backtracks on the residual max-norm,
+    and retracts. Stops at ``max|r| ≤ max(rtol·max|r₀|, atol)`` (default ``rtol = 1e3·eps``).
+
+    Returns ``(base, NewtonStats)``. The solution is differentiable with respect to ``args`` by
+    the implicit function theorem (one block solve per tangent; reverse mode by transposition),
+    never through the iterations. The caller decides what to do with an unconverged result."""
+    if rtol is None:
+        rtol = 1e3 * float(jnp.finfo(d0.dtype).eps)
+    return _newton_block(residual, retract, base0, args, d0, float(rtol), float(atol), int(max_iter), int(ls_steps))
