@@ -40,6 +40,7 @@ from .fields import (
     UniformField as UniformField,
 )
 from .integrators import AbstractIntegrator as AbstractIntegrator, ExplicitLGVI as ExplicitLGVI, StepStats as StepStats
+from .integrators import GeneralizedAlpha as GeneralizedAlpha, ImplicitMidpoint as ImplicitMidpoint
 from .rod import (
     CircularSection as CircularSection,
     Material as Material,
@@ -59,5 +60,16 @@ from .stability import (
 )
 
 from .cases import case_scene as case_scene, cases_dir as cases_dir, load_case as load_case
+from .statics import (
+    Modes as Modes,
+    StaticResult as StaticResult,
+    StaticSolveError as StaticSolveError,
+    natural_modes as natural_modes,
+    solve_static as solve_static,
+    static_sweep as static_sweep,
+    tangent_stiffness as tangent_stiffness,
+)
+from .scenefile import SceneFileError as SceneFileError, SceneSpec as SceneSpec, load_scene as load_scene, save_scene as save_scene
+from .results import load_results as load_results, run_to_file as run_to_file
 
 __version__ = "0.1.0"

@@ -2,7 +2,8 @@
 
 The highest natural frequency ``ω_max`` of the discrete rod (linearised about a state) is found by
 power iteration on ``M^{-1/2} H M^{-1/2}`` with Hessian-vector products of the potential energy
-(constrained degrees of freedom removed). Störmer–Verlet is stable for ``Δt < 2/ω_max``; we
+(constrained degrees of freedom removed). Störmer–Verlet is stable for ``Δt < 2/ω_max`` (cut by
+``√(1+ζ²) − ζ`` under Kelvin–Voigt damping of ratio ζ at ω_max); we
 report ``dt_max = 0.9 · 2/ω_max`` and the analytic bound ``0.9·min(h/c, 2√(ρI/(kGA)))``
 (axial wave and rotary-inertia shear mode, DESIGN.md §3(a)).
 """
@@ -85,4 +86,14 @@ def explicit_stability_limit(scene, state=None, safety=0.9, iterations=200):
     shear = 2 * np.sqrt(np.asarray(rod.rhoJ[:, 1:]) / np.asarray(rod.C[:, 1:]).clip(1e-300))
     formula = safety * float(min(np.min(h / c), np.min(shear)))
     dt = safety * 2.0 / w if w > 0 else float("inf")
+    if scene.damping is not None and w > 0:
+        # Kelvin–Voigt damping applied explicitly: Verlet with damping ratio ζ is stable for
+        # ω Δt < 2(√(1+ζ²) − ζ); ζ_max ≈ ½ ω_max · max(F/C, G/K) (stiffness-proportional bound)
+        ratio = max(
+            float(np.max(np.asarray(jnp.broadcast_to(scene.damping.F, rod.C.shape)) / np.asarray(rod.C).clip(1e-300))),
+            float(np.max(np.asarray(jnp.broadcast_to(scene.damping.G, rod.K.shape)) / np.asarray(rod.K).clip(1e-300))),
+        )
+        zeta = 0.5 * w * ratio
+        dt = dt * (np.sqrt(1 + zeta**2) - zeta)
+        formula = formula * (np.sqrt(1 + zeta**2) - zeta)
     return StabilityEstimate(dt_max=dt, omega_max=w, dt_formula=formula)

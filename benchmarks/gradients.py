@@ -1,0 +1,101 @@
+"""Cost of gradients through rollouts: time of loss-and-gradient over time of the forward rollout,
+and compiled peak memory against the number of steps (with and without checkpointing).
+
+    python benchmarks/gradients.py [--quick] [--json PATH]
+
+Records (integrator, n_elements, n_steps, checkpoint, forward_s, grad_s, ratio,
+peak_memory_bytes) go to ``benchmarks/results/gradients.json`` and a PNG beside it. Peak memory is
+XLA's compiled temporary-buffer size for the program (``memory_analysis``), a machine-independent
+measure of what reverse mode stores."""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxbeam as jb  # noqa: E402
+
+
+def make(n, integ, steps, checkpoint):
+    scene0, _ = jb.case_scene("P3", n)
+
+    def loss(B):
+        ts = jnp.linspace(0.0, steps * integ.dt, B.shape[0])
+        scene = jb.Scene(scene0.rod, gravity=scene0.gravity, field=jb.PiecewiseLinearField(ts, B), drag=scene0.drag)
+        sol = jb.simulate(scene, integ, t1=steps * integ.dt, checkpoint=checkpoint, throw=False)
+        return jnp.sum(sol.tip[-1] ** 2)
+
+    return loss
+
+
+def timeit(fn, arg, repeat=3):
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(arg).compile()
+    c = time.perf_counter() - t0
+    mem = compiled.memory_analysis()
+    peak = int(getattr(mem, "temp_size_in_bytes", 0)) if mem is not None else -1
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(arg))
+        best = min(best, time.perf_counter() - t0)
+    return c, best, peak
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", default=str(Path(__file__).parent / "results" / "gradients.json"))
+    a = ap.parse_args()
+    B = jnp.array([[0.0, 0.0, 0.02], [0.01, 0.0, 0.02], [0.0, 0.01, 0.02], [0.0, 0.0, 0.01]])
+    n = 10
+    configs = [("explicit_lgvi", jb.ExplicitLGVI(dt=2e-5, check_stability=False))]
+    if hasattr(jb, "GeneralizedAlpha"):
+        configs.append(("generalized_alpha", jb.GeneralizedAlpha(1e-3, rho_inf=0.8)))
+    records = []
+    for name, integ in configs:
+        step_list = ([100, 400, 1600] if name == "explicit_lgvi" else [25, 100]) if a.quick else (
+            [100, 400, 1600, 6400] if name == "explicit_lgvi" else [25, 100, 400])
+        for steps in step_list:
+            for ckpt in (True, False):
+                loss = make(n, integ, steps, ckpt)
+                cf, f, pf = timeit(loss, B)
+                cg, g, pg = timeit(jax.value_and_grad(loss), B)
+                rec = dict(integrator=name, n_elements=n, n_steps=steps, checkpoint=ckpt, forward_s=f, grad_s=g,
+                           ratio=g / f, compile_forward_s=cf, compile_grad_s=cg, peak_memory_bytes=pg,
+                           forward_peak_memory_bytes=pf)
+                records.append(rec)
+                print(f"{name:18s} steps {steps:5d} ckpt {ckpt!s:5s}: forward {f:.4f} s, grad {g:.4f} s, "
+                      f"ratio {g / f:5.2f}, peak {pg / 1e6:8.2f} MB")
+    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.json).write_text(json.dumps(records, indent=1))
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+        for name, _ in configs:
+            for ck, ls in ((True, "-"), (False, "--")):
+                r = [x for x in records if x["integrator"] == name and x["checkpoint"] == ck]
+                s = [x["n_steps"] for x in r]
+                ax[0].loglog(s, [x["peak_memory_bytes"] for x in r], ls, marker="o", label=f"{name} ckpt={ck}")
+                ax[1].semilogx(s, [x["ratio"] for x in r], ls, marker="o", label=f"{name} ckpt={ck}")
+        ax[0].set_xlabel("steps"); ax[0].set_ylabel("peak temp memory (bytes)"); ax[0].legend(fontsize=7)
+        ax[1].set_xlabel("steps"); ax[1].set_ylabel("grad time / forward time")
+        fig.tight_layout()
+        fig.savefig(Path(a.json).with_suffix(".png"), dpi=110)
+    except Exception as e:  # pragma: no cover
+        print("no plot:", e)
+    print(f"wrote {a.json}")
+
+
+if __name__ == "__main__":
+    main()

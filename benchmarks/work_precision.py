@@ -1,0 +1,207 @@
+"""Work–precision of the jaxbeam integrators on cases P1, P2 (and G1).
+
+error = max over the case's output times of |tip − reference| / ℓ, against a reference solution
+(generalized-α, ρ∞ = 0.9, on the finest mesh of the grid with a small step) whose own time error
+is estimated by rerunning it at twice its step (Richardson: |ref(Δt) − ref(2Δt)|/3) and stored in
+the JSON (records with method "reference"). Mesh error is part of every error (each config is
+compared with the finest-mesh reference). Each (method, N) is compiled once with a dynamic step
+count and dt, so compile_s (first call − second call) and wall_s (second call) are separate.
+
+    python benchmarks/work_precision.py --quick [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+import jaxbeam as jb  # noqa: E402
+from jaxbeam.integrators.genalpha import GeneralizedAlpha  # noqa: E402
+from jaxbeam.integrators.midpoint import ImplicitMidpoint  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+@eqx.filter_jit
+def _rollout(scene, integ, n_per_save, n_saves: int):
+    """Tips at n_saves equally spaced save points, n_per_save (dynamic) steps apart."""
+    s0 = scene.initial_state()
+    aux = integ.init(scene, s0, jnp.zeros(()))
+
+    def interval(c, i):
+        def body(k, c):
+            s, a, ok, it = c
+            t = (i * n_per_save + k) * integ.dt
+            s, a, st = integ.step(scene, s, a, t, s0)
+            return s, a, ok & st.converged & jnp.all(jnp.isfinite(s.phi)), jnp.maximum(it, st.iterations)
+
+        c = jax.lax.fori_loop(0, n_per_save, body, c)
+        return c, c[0].phi[-1]
+
+    c, tips = jax.lax.scan(interval, (s0, aux, jnp.asarray(True), jnp.asarray(0, jnp.int32)), jnp.arange(n_saves))
+    return tips, c[2], c[3]
+
+
+def make(method, dt, **kw):
+    dt = jnp.asarray(dt)
+    if method == "genalpha":
+        return GeneralizedAlpha(dt, rho_inf=jnp.asarray(kw.get("rho_inf", 0.8)))
+    if method == "midpoint":
+        return ImplicitMidpoint(dt)
+    if method == "explicit":
+        return jb.ExplicitLGVI(dt, check_stability=False)
+    raise ValueError(method)
+
+
+def run(case, method, n, dt, save_dt, n_saves, horizon_saves=None, **kw):
+    scene, c = jb.case_scene(case, n)
+    nps = int(round(save_dt / dt))
+    assert abs(nps * dt - save_dt) < 1e-9 * save_dt, (save_dt, dt)
+    integ = make(method, dt, **kw)
+    ns = n_saves if horizon_saves is None else horizon_saves
+    t0 = time.perf_counter()
+    tips, ok, it = jax.block_until_ready(_rollout(scene, integ, jnp.asarray(nps), ns))
+    t_first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    tips, ok, it = jax.block_until_ready(_rollout(scene, integ, jnp.asarray(nps), ns))
+    wall = time.perf_counter() - t0
+    return dict(case=case, method=method, n_elements=n, dt=dt, wall_s=wall, compile_s=max(t_first - wall, 0.0),
+                converged=bool(ok), max_newton_iterations=int(it), tip=np.asarray(tips).tolist(),
+                length_m=float(c["length_m"]), **{k: v for k, v in kw.items()})
+
+
+def grid(quick):
+    if quick:
+        return {
+            "P1": dict(save_dt=0.1, n_saves=5, Ns=[10, 20], ref_N=20, ref_dt=1.25e-4,
+                       genalpha=[4e-3, 2e-3, 1e-3, 5e-4], midpoint=[1e-3, 5e-4]),
+            "P2": dict(save_dt=0.1, n_saves=5, Ns=[10, 20], ref_N=20, ref_dt=1.25e-4,
+                       genalpha=[2e-3, 1e-3, 5e-4], midpoint=[5e-4]),
+            "G1": dict(save_dt=0.2, n_saves=5, Ns=[10], ref_N=10, ref_dt=1.25e-3,
+                       genalpha=[0.04, 0.02, 0.01], midpoint=[]),
+        }
+    return {
+        "P1": dict(save_dt=0.1, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=6.25e-5,
+                   genalpha=[4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4], midpoint=[1e-3, 5e-4, 2.5e-4]),
+        "P2": dict(save_dt=0.1, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=6.25e-5,
+                   genalpha=[4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4], midpoint=[1e-3, 5e-4, 2.5e-4]),
+        "G1": dict(save_dt=0.2, n_saves=5, Ns=[10, 20], ref_N=40, ref_dt=6.25e-4,
+                   genalpha=[0.05, 0.02, 0.01, 0.005], midpoint=[]),
+    }
+
+
+def explicit_dt(case, n, save_dt):
+    scene, _ = jb.case_scene(case, n)
+    lim = float(jb.explicit_stability_limit(scene).dt_max)
+    k = math.ceil(save_dt / lim)
+    return save_dt / k
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", default=str(RESULTS / "work_precision.json"))
+    ap.add_argument("--cases", default="P1,P2,G1")
+    a = ap.parse_args()
+    G = grid(a.quick)
+    records = []
+    for case in a.cases.split(","):
+        g = G[case]
+        ref = run(case, "genalpha", g["ref_N"], g["ref_dt"], g["save_dt"], g["n_saves"], rho_inf=0.9)
+        ref2 = run(case, "genalpha", g["ref_N"], 2 * g["ref_dt"], g["save_dt"], g["n_saves"], rho_inf=0.9)
+        L = ref["length_m"]
+        tref = np.asarray(ref["tip"])
+        ref_err = float(np.max(np.linalg.norm(tref - np.asarray(ref2["tip"]), axis=-1)) / L / 3)
+        ref.update(method="reference", error=0.0, reference_error_estimate=ref_err,
+                   note="genalpha rho_inf=0.9; time error estimated by Richardson vs 2*dt; mesh = finest of grid")
+        records.append(ref)
+        print(f"[{case}] reference N={g['ref_N']} dt={g['ref_dt']:.3g}: est. error {ref_err:.2e} ℓ", flush=True)
+        for n in g["Ns"]:
+            todo = [("genalpha", dt, dict(rho_inf=0.8)) for dt in g["genalpha"]]
+            todo += [("midpoint", dt, {}) for dt in g["midpoint"]]
+            todo += [("explicit", explicit_dt(case, n, g["save_dt"]), {})]
+            for method, dt, kw in todo:
+                hs = None
+                if method == "explicit" and case == "G1":
+                    hs = 1  # too many steps: run the first save interval, extrapolate wall time
+                    dt = g["save_dt"] / 2000 if a.quick else dt
+                r = run(case, method, n, dt, g["save_dt"], g["n_saves"], horizon_saves=hs, **kw)
+                tip = np.asarray(r["tip"])
+                r["error"] = float(np.max(np.linalg.norm(tip - tref[: len(tip)], axis=-1)) / L) if r["converged"] else float("nan")
+                if hs is not None:
+                    r["wall_s"] *= g["n_saves"] / hs
+                    r["extrapolated_wall"] = True
+                    r["note"] = "explicit on G1: first output interval only, wall time extrapolated; error over that interval"
+                r["reference_error_estimate"] = ref_err
+                records.append(r)
+                print(f"[{case}] {method:9s} N={n:3d} dt={dt:.3g} wall={r['wall_s']:.3g}s compile={r['compile_s']:.3g}s "
+                      f"err={r['error']:.2e} conv={r['converged']} it={r['max_newton_iterations']}", flush=True)
+    records += pyelastica_records(G, a.cases.split(","), {r["case"]: r for r in records if r["method"] == "reference"})
+    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.json).write_text(json.dumps(records, indent=1))
+    summarize(records)
+    plot(records, Path(a.json).with_suffix(".png"))
+
+
+def pyelastica_records(G, cases, refs):
+    try:
+        import elastica  # noqa: F401
+    except ImportError:
+        print("PyElastica not installed (pip install 'jaxbeam[bench]' / pip install pyelastica): skipping it.")
+        return []
+    print("PyElastica comparison not implemented in this version: skipping it.")
+    return []
+
+
+def summarize(records):
+    for case in sorted({r["case"] for r in records}):
+        rs = [r for r in records if r["case"] == case and r["method"] != "reference" and np.isfinite(r["error"])]
+        for tol in (1e-3, 1e-2):
+            ok = [r for r in rs if r["error"] <= tol]
+            best = {}
+            for r in ok:
+                if r["method"] not in best or r["wall_s"] < best[r["method"]]["wall_s"]:
+                    best[r["method"]] = r
+            s = ", ".join(f"{m}: {b['wall_s']:.3g}s (N={b['n_elements']}, dt={b['dt']:.3g})" for m, b in sorted(best.items()))
+            print(f"[{case}] fastest at error ≤ {tol:g}ℓ: {s or 'none'}")
+        stable = [r["dt"] for r in rs if r["method"] == "genalpha"]
+        if stable:
+            print(f"[{case}] largest converged generalized-α step: {max(stable):.3g} s")
+
+
+def plot(records, path):
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib missing: no plot")
+        return
+    cases = sorted({r["case"] for r in records})
+    fig, axs = plt.subplots(1, len(cases), figsize=(5 * len(cases), 4))
+    axs = np.atleast_1d(axs)
+    for ax, case in zip(axs, cases):
+        for m in ("genalpha", "midpoint", "explicit", "pyelastica"):
+            for n in sorted({r["n_elements"] for r in records if r["case"] == case}):
+                rs = [r for r in records if r["case"] == case and r["method"] == m and r["n_elements"] == n and np.isfinite(r["error"])]
+                if rs:
+                    rs.sort(key=lambda r: r["wall_s"])
+                    ax.loglog([r["wall_s"] for r in rs], [max(r["error"], 1e-12) for r in rs], "o-", label=f"{m} N={n}")
+        ax.set_title(case); ax.set_xlabel("wall time (s)"); ax.set_ylabel("max tip error / ℓ"); ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout(); fig.savefig(path, dpi=120)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

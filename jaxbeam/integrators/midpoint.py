@@ -1,0 +1,158 @@
+"""Implicit variational midpoint integrator (DESIGN.md §3(b)).
+
+Discrete Lagrangian of one step ``q_k → q_{k+1}`` (per node ``Δφ = φ_{k+1} − φ_k``,
+``Δθ = log(R_kᵀR_{k+1})``), with the potential at the configuration midpoint:
+
+    L_d = h [ Σ ½ m |Δφ/h|² + ½ (Δθ/h)ᵀ J (Δθ/h) − V(q_mid, t_k + h/2) ],
+    q_mid = (½(φ_k + φ_{k+1}), R_k exp(½Δθ)).
+
+The step solves the forced discrete Euler–Lagrange equations in position–momentum form,
+
+    p_k + D₁L_d(q_k, q_{k+1}) + f⁻ = 0,      p_{k+1} = D₂L_d(q_k, q_{k+1}) + f⁺,
+
+for the increment ``(Δφ, Δθ)`` (N+1, 6), with right-trivialised derivatives (autodiff), momenta
+``p = (m v, J ω)`` (so the stored ``v, ω`` are the discrete Legendre transform divided by the
+lumped inertia). L_d is invariant under rigid motions, so linear and angular momentum of a free,
+unloaded rod are conserved exactly (up to the Newton tolerance) — discrete Noether — and the map
+is symplectic. Non-potential forces (loads, Kelvin–Voigt damping with strain rates
+``(ε_{k+1} − ε_k)/h``, drag with ``Δφ/h``, ``Δθ/h``) are evaluated at q_mid and split
+``f⁻ = f⁺ = (h/2)·F`` (discrete Lagrange–d'Alembert), the body torques transported to the frames
+of R_k and R_{k+1}. Second order. Useful at moderate steps: with unresolved stiff modes the
+energy can grow and Newton can fail (Simo & Tarnow 1992) — use :class:`GeneralizedAlpha` then.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..energy import potential_energy
+from ..newton import newton_block
+from ..rod import element_strains
+from ..scene import RodState
+from . import _common as C
+from .base import AbstractIntegrator, StepStats
+
+__all__ = ["ImplicitMidpoint"]
+
+
+def _mid(phi0, R0, phi1, R1):
+    dth = C._vlog(jnp.einsum("nji,njk->nik", R0, R1))
+    return dth, 0.5 * (phi0 + phi1), R0 @ C._vexp(0.5 * dth)
+
+
+def _Ld(scene, phi0, R0, phi1, R1, t_mid, h):
+    rod = scene.rod
+    m = rod.node_mass()
+    J = rod.node_inertia()
+    dth, phim, Rm = _mid(phi0, R0, phi1, R1)
+    dphi = phi1 - phi0
+    T = 0.5 * jnp.sum(m * jnp.sum(dphi * dphi, -1)) / (h * h) + 0.5 * jnp.sum(J * dth * dth) / (h * h)
+    return h * (T - potential_energy(scene, phim, Rm, t_mid))
+
+
+def _D(scene, phi0, R0, phi1, R1, t_mid, h, which):
+    """Right-trivialised derivative of L_d w.r.t. q_k (which=0) or q_{k+1} (which=1), (N+1, 6)."""
+    z = jnp.zeros_like(phi0)
+
+    def fn(e, th):
+        if which == 0:
+            return _Ld(scene, phi0 + e, R0 @ C._vexp(th), phi1, R1, t_mid, h)
+        return _Ld(scene, phi0, R0, phi1 + e, R1 @ C._vexp(th), t_mid, h)
+
+    ge, gt = jax.grad(fn, argnums=(0, 1))(z, z)
+    return jnp.concatenate([ge, gt], -1)
+
+
+def _nonconservative(scene, phi0, R0, phi1, R1, t_mid, h):
+    """Loads + damping at the midpoint as (f⁻, f⁺), each (N+1, 6) (or None if there are none)."""
+    if not scene.loads and scene.damping is None and scene.drag is None:
+        return None
+    rod = scene.rod
+    dth, phim, Rm = _mid(phi0, R0, phi1, R1)
+    f = jnp.zeros_like(phi0)
+    tau = jnp.zeros_like(phi0)
+    w = rod.node_weights()
+    for load in scene.loads:
+        fl, tl = load.nodal(phim, Rm, t_mid, w)
+        f, tau = f + fl, tau + tl
+    if scene.damping is not None:
+        e0, k0 = element_strains(phi0, R0, rod.h)
+        e1, k1 = element_strains(phi1, R1, rod.h)
+        fk, tk = C.kv_force(scene, phim, Rm, (e1 - e0) / h, (k1 - k0) / h)
+        f, tau = f + fk, tau + tk
+    if scene.drag is not None:
+        fd, td = C.drag_force(scene, (phi1 - phi0) / h, dth / h)
+        f, tau = f + fd, tau + td
+    Em = C._vexp(0.5 * dth)  # body frame at R_mid → body frame at R_k
+    tau0 = jnp.einsum("nij,nj->ni", Em, tau)
+    tau1 = jnp.einsum("nji,nj->ni", Em, tau)
+    return 0.5 * h * jnp.concatenate([f, tau0], -1), 0.5 * h * jnp.concatenate([f, tau1], -1)
+
+
+def _scale(rod, h):
+    m = rod.node_mass()[:, None]
+    J = rod.node_inertia()
+    s = jnp.concatenate([jnp.broadcast_to(h / (m * rod.length), J.shape), h / J], -1)
+    return s / C.roundoff_scale(rod, 0.25 * h * h)
+
+
+def _residual(delta, base, args):
+    scene, st, t_mid, h = args
+    rod = scene.rod
+    dq = base + delta
+    phi1, R1 = C.configuration(st, dq)
+    p0 = jnp.concatenate([rod.node_mass()[:, None] * st.v, rod.node_inertia() * st.omega], -1)
+    r = p0 + _D(scene, st.phi, st.R, phi1, R1, t_mid, h, 0)
+    nc = _nonconservative(scene, st.phi, st.R, phi1, R1, t_mid, h)
+    if nc is not None:
+        r = r + nc[0]
+    r = r * _scale(rod, h)
+    return jnp.where(C.free_mask6(scene), r, delta)
+
+
+class ImplicitMidpoint(AbstractIntegrator):
+    """Variational midpoint integrator with time step ``dt`` (see the module docstring).
+
+    Newton settings as in :class:`GeneralizedAlpha`: ``rtol``/``atol`` on the dimensionless
+    residual (momentum balance scaled to increments in units of ℓ and radians, divided by the
+    round-off amplification ``1 + h²ω_e²/4``), ``max_iter``, ``ls_steps``."""
+
+    dt: float
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    max_iter: int = 25
+    ls_steps: int = 8
+
+    def check(self, scene, state):
+        if not self.dt > 0:
+            raise ValueError(f"dt must be positive; got {self.dt}")
+        if int(self.max_iter) < 1:
+            raise ValueError(f"max_iter must be ≥ 1; got {self.max_iter}")
+
+    def init(self, scene, state, t):
+        return ()
+
+    def step(self, scene, state, aux, t, reference):
+        dtype = state.phi.dtype
+        h = jnp.asarray(self.dt, dtype)
+        t1 = t + h
+        t_mid = t + 0.5 * h
+        rod = scene.rod
+        guess = h * jnp.concatenate([state.v, state.omega], -1)
+        guess = C.prescribe_increment(scene, state, guess, t1, reference)
+        args = (scene, state, t_mid, h)
+        dq, ns = newton_block(
+            _residual, C.retract_linear, guess, args, jnp.zeros_like(guess),
+            rtol=self.rtol, atol=self.atol, max_iter=self.max_iter, ls_steps=self.ls_steps,
+        )
+        phi1, R1 = C.configuration(state, dq)
+        p1 = _D(scene, state.phi, state.R, phi1, R1, t_mid, h, 1)
+        nc = _nonconservative(scene, state.phi, state.R, phi1, R1, t_mid, h)
+        if nc is not None:
+            p1 = p1 + nc[1]
+        v1 = p1[:, :3] / rod.node_mass()[:, None]
+        w1 = p1[:, 3:] / rod.node_inertia()
+        new = scene.apply_boundary(RodState(phi1, R1, v1, w1), t1, reference)
+        stats = StepStats(ns.iterations.astype(jnp.int32), ns.residual, ns.converged)
+        return new, (), stats

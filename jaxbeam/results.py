@@ -1,0 +1,340 @@
+"""Results files: trajectories, energies, solver statistics and metadata of a run.
+
+HDF5 (``h5py``, the ``hdf5`` extra) with a ``.npz`` fallback. :func:`run_to_file` rolls a scene out
+in chunks of ``chunk_saves`` save times (repeated :func:`jaxbeam.simulate` calls, each starting
+from the last saved state) and appends each chunk to the file before computing the next, so a
+crash loses at most the chunk in progress; ``resume=True`` continues a partial file. Restarting
+from the saved state is exact for integrators whose carried data is a function of the state
+(``ExplicitLGVI``: the forces at the state, recomputed by ``init``).
+
+Layout (HDF5 datasets; the ``.npz`` file uses the same names with ``/`` → ``__``)::
+
+    ts (S,) s | phi (S,N+1,3) m | R (S,N+1,3,3) | v (S,N+1,3) m/s | omega (S,N+1,3) rad/s (body)
+    energy/{kinetic,elastic,gravity,magnetic,total} (S,) J
+    stats/{iterations,residual,converged} (S,)   (over the steps since the previous save)
+    attrs: format, version, scene_text (normalised TOML), scene_source, versions (JSON),
+           units (JSON), dt, t0, t_end, n_planned, n_saved, complete, failed_step, integrator
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_to_file", "load_results", "Results", "RunInfo", "has_h5py", "UNITS"]
+
+UNITS = {"ts": "s", "phi": "m", "R": "1", "v": "m/s", "omega": "rad/s (body frame)", "energy": "J",
+         "stats/residual": "1 (relative)", "stats/iterations": "count"}
+_TRAJ = ("phi", "R", "v", "omega")
+_ENERGY = ("kinetic", "elastic", "gravity", "magnetic", "total")
+_STATS = ("iterations", "residual", "converged")
+
+
+def has_h5py() -> bool:
+    try:
+        import h5py  # noqa: F401
+
+        return True
+    except ImportError:
+        return False
+
+
+def _versions():
+    import importlib.metadata as md
+
+    out = {"python": sys.version.split()[0]}
+    for p in ("jaxbeam", "jax", "jaxlib", "equinox", "numpy", "h5py"):
+        try:
+            out[p] = md.version(p)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+# ------------------------------------------------------------------------------------ writers
+class _H5:
+    def __init__(self, path):
+        self.path = path
+
+    def exists(self):
+        return self.path.exists()
+
+    def create(self, attrs, first):
+        import h5py
+
+        with h5py.File(self.path, "w") as f:
+            for k, v in attrs.items():
+                f.attrs[k] = v
+            for k, a in first.items():
+                f.create_dataset(k, data=a, maxshape=(None,) + a.shape[1:], chunks=(max(1, min(64, 2**20 // max(1, a[0].nbytes))),) + a.shape[1:])
+            f.attrs["n_saved"] = len(first["ts"])
+
+    def append(self, rows, attrs):
+        import h5py
+
+        with h5py.File(self.path, "a") as f:
+            n = int(f.attrs["n_saved"])
+            for k, a in rows.items():
+                d = f[k]
+                d.resize(n + len(a), axis=0)
+                d[n:] = a
+            f.flush()
+            for k, v in attrs.items():
+                f.attrs[k] = v
+            f.attrs["n_saved"] = n + len(rows["ts"])  # last: rows beyond n_saved are ignored on resume
+
+    def read(self):
+        import h5py
+
+        with h5py.File(self.path, "r") as f:
+            n = int(f.attrs["n_saved"])
+            data = {}
+            f.visititems(lambda k, o: data.__setitem__(k, o[:n]) if isinstance(o, h5py.Dataset) else None)
+            attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+        return data, attrs
+
+
+class _Npz:
+    """Whole-file rewrite per chunk, atomically (``os.replace``): slow for long runs, crash safe."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def exists(self):
+        return self.path.exists()
+
+    def _write(self, data, attrs):
+        tmp = self.path.with_name(self.path.name + ".tmp.npz")
+        arrs = {k.replace("/", "__"): v for k, v in data.items()}
+        np.savez(tmp, __attrs__=np.asarray(json.dumps(attrs)), **arrs)
+        os.replace(tmp, self.path)
+
+    def create(self, attrs, first):
+        self._write(first, {**attrs, "n_saved": len(first["ts"])})
+
+    def append(self, rows, attrs):
+        data, old = self.read()
+        data = {k: np.concatenate([data[k], rows[k]]) for k in data}
+        self._write(data, {**old, **attrs, "n_saved": len(data["ts"])})
+
+    def read(self):
+        with np.load(self.path) as z:
+            attrs = json.loads(str(z["__attrs__"]))
+            data = {k.replace("__", "/"): z[k] for k in z.files if k != "__attrs__"}
+        return data, attrs
+
+
+def _writer(path, fmt=None):
+    path = Path(path)
+    fmt = fmt or ("npz" if path.suffix == ".npz" or not has_h5py() else "h5")
+    if fmt == "npz" and path.suffix != ".npz":
+        path = path.with_suffix(".npz")
+    return (_Npz if fmt == "npz" else _H5)(path)
+
+
+# ------------------------------------------------------------------------------------ reading
+@dataclasses.dataclass
+class Results:
+    """Contents of a results file (arrays as NumPy) and its attributes."""
+
+    data: dict
+    attrs: dict
+    path: Path
+
+    def __getitem__(self, k):
+        return self.data[k]
+
+    @property
+    def ts(self):
+        return self.data["ts"]
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.attrs.get("complete", False))
+
+    def state(self, i=-1):
+        """:class:`jaxbeam.RodState` at save ``i``."""
+        import jax.numpy as jnp
+
+        from .scene import RodState
+
+        return RodState(*(jnp.asarray(self.data[k][i]) for k in _TRAJ))
+
+    def spec(self):
+        """The :class:`jaxbeam.scenefile.SceneSpec` the run used."""
+        from .scenefile import loads_scene
+
+        return loads_scene(self.attrs["scene_text"], "toml", source=f"{self.path}:scene_text")
+
+
+def load_results(path) -> Results:
+    """Read a results file (``.h5`` or ``.npz``); only the completely written saves are returned."""
+    path = Path(path)
+    if not path.exists() and path.with_suffix(".npz").exists():
+        path = path.with_suffix(".npz")
+    w = _writer(path, "npz" if path.suffix == ".npz" else "h5")
+    data, attrs = w.read()
+    return Results(data, attrs, w.path)
+
+
+# ------------------------------------------------------------------------------------ running
+@dataclasses.dataclass
+class RunInfo:
+    """Timing of :func:`run_to_file` (s): ``wall`` total, ``compute`` inside :func:`simulate`
+    (compilation included), ``io`` writing, ``diagnostics`` energies, ``progress`` the bar."""
+
+    path: Path
+    n_saved: int
+    n_chunks: int
+    wall: float = 0.0
+    compute: float = 0.0
+    diagnostics: float = 0.0
+    io: float = 0.0
+    progress: float = 0.0
+    resumed_from: int = 0
+    complete: bool = False
+
+    @property
+    def overhead(self) -> float:
+        """Fraction of wall time not spent in the rollout (I/O, diagnostics, progress, Python)."""
+        return 1.0 - self.compute / self.wall if self.wall > 0 else 0.0
+
+
+def _energies(scene, states, ts):
+    import equinox as eqx
+    import jax
+
+    from .diagnostics import energies
+
+    global _ENERGIES_JIT
+    if _ENERGIES_JIT is None:
+        _ENERGIES_JIT = eqx.filter_jit(lambda sc, st, t: jax.vmap(lambda s, u: energies(sc, s, u))(st, t))
+    return _ENERGIES_JIT(scene, states, ts)
+
+
+_ENERGIES_JIT = None
+
+
+def _rows(scene, sol):
+    st = sol.states
+    e = _energies(scene, st, sol.ts)
+    rows = {"ts": np.asarray(sol.ts)}
+    rows.update({k: np.asarray(getattr(st, k)) for k in _TRAJ})
+    for k in _ENERGY[:-1]:
+        rows[f"energy/{k}"] = np.asarray(getattr(e, k))
+    rows["energy/total"] = np.asarray(e.total)
+    rows["stats/iterations"] = np.asarray(sol.iterations)
+    rows["stats/residual"] = np.asarray(sol.residual)
+    rows["stats/converged"] = np.asarray(sol.converged)
+    return rows
+
+
+def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fmt=None, throw=True, pause=0.0) -> RunInfo:
+    """Simulate ``spec`` (a :class:`~jaxbeam.scenefile.SceneSpec` or scene-file path) into ``path``.
+
+    ``chunk_saves`` (default ``spec.output.chunk_saves``) save times are computed per chunk and
+    appended. ``resume=True`` continues a partial file written for the same scene (a complete
+    file is left as is). ``progress``: a callable ``(t, t0, t_end)`` (e.g.
+    :class:`jaxbeam.progress.ProgressBar`). ``pause`` sleeps that long after each chunk (demos
+    and crash tests). Raises :class:`jaxbeam.SimulationError` on a failed step after writing the
+    chunks before it (``throw=False``: the failing chunk is written, the run stops)."""
+    import jax
+    import jax.numpy as jnp
+
+    from .scenefile import SceneSpec, dumps_scene, load_scene, loads_scene
+    from .simulate import simulate
+
+    t_start = time.perf_counter()
+    if not isinstance(spec, SceneSpec):
+        spec = load_scene(spec)
+    scene, integrator, rs = spec.build()
+    K = int(chunk_saves or rs.chunk_saves)
+    w = _writer(path, fmt)
+    ts_all = rs.save_times
+    text = dumps_scene(spec, "toml")
+    info = RunInfo(w.path, 0, 0)
+    if resume and w.exists():
+        data, attrs = w.read()
+        old = loads_scene(attrs["scene_text"], "toml", f"{w.path}:scene_text")
+        if old != spec:
+            raise ValueError(f"{w.path} was written for a different scene; cannot resume (run without --resume to overwrite)")
+        n = int(attrs["n_saved"])
+        if attrs.get("complete"):
+            info.n_saved, info.complete, info.resumed_from = n, True, n
+            return info
+        dtype = data["phi"].dtype
+        from .scene import RodState
+
+        state = RodState(*(jnp.asarray(data[k][n - 1], dtype) for k in _TRAJ))
+        info.resumed_from = n
+        if isinstance(w, _H5):  # drop rows written after the last committed n_saved
+            w.append({k: v[:0] for k, v in data.items()}, {})
+    else:
+        state = scene.initial_state()
+        z = jax.tree.map(lambda a: a[None], state)
+        from .diagnostics import energies
+
+        e = energies(scene, state, jnp.asarray(rs.t0, state.phi.dtype))
+        first = {"ts": np.asarray([rs.t0], dtype=np.asarray(state.phi).dtype)}
+        first.update({k: np.asarray(getattr(z, k)) for k in _TRAJ})
+        for k in _ENERGY[:-1]:
+            first[f"energy/{k}"] = np.asarray(getattr(e, k))[None]
+        first["energy/total"] = np.asarray(e.total)[None]
+        first["stats/iterations"] = np.zeros(1, np.int32)
+        first["stats/residual"] = np.zeros(1, first["ts"].dtype)
+        first["stats/converged"] = np.ones(1, bool)
+        attrs = {"format": "jaxbeam-results", "version": 1, "scene_text": text,
+                 "scene_source": spec.source_text or text, "versions": json.dumps(_versions()),
+                 "units": json.dumps(UNITS), "dt": rs.dt, "t0": rs.t0, "t_end": rs.t_end,
+                 "n_planned": len(ts_all), "complete": len(ts_all) == 1, "failed_step": -1,
+                 "integrator": repr(integrator)}
+        t = time.perf_counter()
+        w.create(attrs, first)
+        info.io += time.perf_counter() - t
+        n = 1
+    if progress is not None:
+        t = time.perf_counter()
+        progress(float(ts_all[n - 1]), rs.t0, rs.t_end)
+        info.progress += time.perf_counter() - t
+    if getattr(integrator, "check_stability", False):  # check once, not once per chunk
+        t = time.perf_counter()
+        integrator.check(scene, state)
+        integrator = dataclasses.replace(integrator, check_stability=False)
+        info.compute += time.perf_counter() - t
+    slept = 0.0
+    while n < len(ts_all):
+        m = min(n + K, len(ts_all))
+        t = time.perf_counter()
+        t_a = np.asarray(ts_all[n - 1])  # an array, so chunks share one compiled rollout
+        sol = simulate(scene, integrator, state, t0=t_a, t1=float(ts_all[m - 1]), ts=ts_all[n:m], throw=throw)
+        jax.block_until_ready(sol.states.phi)
+        info.compute += time.perf_counter() - t
+        t = time.perf_counter()
+        rows = _rows(scene, sol)
+        info.diagnostics += time.perf_counter() - t
+        failed = int(sol.failed_step) >= 0 or int(sol.unconverged_step) >= 0
+        t = time.perf_counter()
+        w.append(rows, {"complete": m == len(ts_all) and not failed,
+                        "failed_step": int(sol.failed_step) + int(round((float(t_a) - rs.t0) / rs.dt)) if int(sol.failed_step) >= 0 else -1})
+        info.io += time.perf_counter() - t
+        state = jax.tree.map(lambda a: a[-1], sol.states)
+        n = m
+        info.n_chunks += 1
+        if progress is not None:
+            t = time.perf_counter()
+            progress(float(ts_all[n - 1]), rs.t0, rs.t_end)
+            info.progress += time.perf_counter() - t
+        if failed:
+            break
+        if pause:
+            time.sleep(pause)
+            slept += pause
+    info.n_saved, info.complete = n, n == len(ts_all)
+    info.wall = time.perf_counter() - t_start - slept
+    return info

@@ -1,0 +1,793 @@
+"""Scene files: a plain, validated description of a simulation in TOML or JSON.
+
+:func:`load_scene` reads a ``.toml`` or ``.json`` file (``tomllib`` / ``json`` only: nothing in a
+file is ever evaluated), checks every key and value, and returns a :class:`SceneSpec` holding the
+normalised description (defaults filled in, numbers as floats, arrays as nested lists).
+``SceneSpec.build()`` makes the Python objects ``(Scene, integrator, RunSettings)``;
+:func:`save_scene` writes the description back, so ``spec → file → spec`` is exact.
+
+Every problem in a file is collected first and reported together in one :class:`SceneFileError`
+(a ``ValueError``) that names each key path, the value found and what was expected (with units).
+The schema and its units (SI throughout) are in ``docs/scene_files.md``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "SceneFileError",
+    "SceneSpec",
+    "RunSettings",
+    "load_scene",
+    "loads_scene",
+    "save_scene",
+    "dumps_scene",
+    "dump_toml",
+    "INTEGRATORS",
+    "UNITS",
+]
+
+#: Units of every physical key (documentation and error messages). Arrays share their key's unit.
+UNITS = {
+    "rod.length": "m", "rod.origin": "m", "rod.direction": "1 (direction, normalised)",
+    "rod.shear_correction": "1", "rod.section.radius": "m", "rod.section.outer_radius": "m",
+    "rod.section.inner_radius": "m", "rod.section.width": "m", "rod.section.height": "m",
+    "rod.material.E": "Pa", "rod.material.G": "Pa", "rod.material.nu": "1", "rod.material.rho": "kg/m³",
+    "rod.magnetisation.M": "A/m", "rod.magnetisation.mu": "A·m (dipole moment per length)",
+    "gravity.g": "m/s²", "fields.b": "T", "fields.values": "T", "fields.times": "s",
+    "fields.position": "m", "fields.moment": "A·m²", "loads.force": "N", "loads.moment": "N·m",
+    "loads.f": "N/m", "loads.tau": "N·m/m", "loads.scale.times": "s", "loads.scale.values": "1",
+    "boundary.position": "m", "boundary.rotation": "1 (rotation matrix)",
+    "damping.F": "N·s", "damping.G": "N·m²·s", "damping.alpha": "s",
+    "drag.c": "N·s/m²", "drag.c_rot": "N·s", "integrator.dt": "s",
+    "output.t_end": "s", "output.t0": "s", "output.save_interval": "s", "output.save_times": "s",
+}
+
+#: Integrator kinds → class names looked up in ``jaxbeam.integrators`` (then ``jaxbeam``).
+INTEGRATORS = {
+    "explicit_lgvi": "ExplicitLGVI",
+    "generalized_alpha": "GeneralizedAlpha",
+    "implicit_midpoint": "ImplicitMidpoint",
+}
+
+_SECTIONS = {
+    "circular": ("radius",),
+    "tube": ("outer_radius", "inner_radius"),
+    "rectangular": ("width", "height"),
+}
+_FIELDS = {
+    "uniform": ({"b"}, set()),
+    "piecewise_linear": ({"times", "values"}, set()),
+    "spline": ({"times", "values"}, set()),
+    "dipole": ({"position", "moment"}, {"times"}),
+}
+_LOADS = {
+    "end_force": ("force", {"end", "follower", "scale"}),
+    "end_moment": ("moment", {"end", "follower", "scale"}),
+    "distributed_force": ("f", {"follower", "scale"}),
+    "distributed_torque": ("tau", {"follower", "scale"}),
+}
+_BCS = {"free": set(), "pinned": {"position"}, "clamped": {"position", "rotation"}}
+_TOP = {"meta", "rod", "gravity", "fields", "loads", "boundary", "damping", "drag", "integrator", "output"}
+_REQUIRED_TOP = {"rod", "integrator", "output"}
+
+
+class SceneFileError(ValueError):
+    """A scene file failed validation; ``problems`` lists ``(key_path, found, expected)``."""
+
+    def __init__(self, problems, source="scene"):
+        self.problems = list(problems)
+        lines = [f"{source}: {len(self.problems)} problem(s):"]
+        for path, found, expected in self.problems:
+            lines.append(f"  - {path}: found {found}; expected {expected}")
+        super().__init__("\n".join(lines))
+
+
+_MISSING = object()
+
+
+def _show(v):
+    if v is _MISSING:
+        return "nothing (key missing)"
+    s = json.dumps(v) if not isinstance(v, float) else repr(v)
+    return s if len(s) <= 80 else s[:77] + "..."
+
+
+def _unit(path):
+    key = ".".join(p.split("[")[0] for p in path.split("."))
+    u = UNITS.get(key)
+    if u is None:
+        parts = key.split(".")
+        u = UNITS.get(parts[0] + "." + parts[-1])
+    return f" in {u}" if u else ""
+
+
+class _V:
+    """Collects problems; every getter returns a normalised value or None (problem recorded)."""
+
+    def __init__(self):
+        self.problems = []
+
+    def err(self, path, found, expected):
+        self.problems.append((path, _show(found), expected))
+        return None
+
+    def table(self, d, path, allowed, required=()):
+        if not isinstance(d, dict):
+            self.err(path, d, "a table")
+            return None
+        for k in d:
+            if k not in allowed:
+                self.err(f"{path}.{k}" if path else k, d[k], f"no such key (allowed: {', '.join(sorted(allowed))})")
+        for k in required:
+            if k not in d:
+                self.err(f"{path}.{k}" if path else k, _MISSING, "a value (required key)")
+        return d
+
+    def num(self, d, key, path, *, default=_MISSING, low=None, low_open=True, high=None, high_open=False, integer=False):
+        v = d.get(key, default) if isinstance(d, dict) else default
+        p = f"{path}.{key}"
+        if v is _MISSING:
+            return self.err(p, v, f"a number{_unit(p)} (required key)")
+        if v is None:
+            return None
+        return self.scalar(v, p, low=low, low_open=low_open, high=high, high_open=high_open, integer=integer)
+
+    def scalar(self, v, p, *, low=None, low_open=True, high=None, high_open=False, integer=False):
+        if integer:
+            if isinstance(v, bool) or not isinstance(v, int):
+                return self.err(p, v, "an integer")
+        elif isinstance(v, bool) or not isinstance(v, (int, float)):
+            hint = " (units are not parsed from strings: give the bare number in SI units)" if isinstance(v, str) else ""
+            return self.err(p, v, f"a number{_unit(p)}{hint}")
+        if not integer:
+            v = float(v)
+            if not math.isfinite(v):
+                return self.err(p, v, f"a finite number{_unit(p)}")
+        if low is not None and (v <= low if low_open else v < low):
+            rel = ">" if low_open else "≥"
+            return self.err(p, v, f"a number {rel} {low}{_unit(p)}")
+        if high is not None and (v >= high if high_open else v > high):
+            rel = "<" if high_open else "≤"
+            return self.err(p, v, f"a number {rel} {high}{_unit(p)}")
+        return v
+
+    def array(self, d, key, path, shapes, *, default=_MISSING, nonneg=False, positive=False, what=None):
+        """A number or nested list with one of ``shapes`` (tuples; None entries mean 'any ≥ 1')."""
+        v = d.get(key, default) if isinstance(d, dict) else default
+        p = f"{path}.{key}"
+        shown = " or ".join("scalar" if s == () else str(s).replace("None", "K") for s in shapes)
+        if v is _MISSING:
+            return self.err(p, v, f"{what or 'an array'} of shape {shown}{_unit(p)} (required key)")
+        if v is None:
+            return None
+        a = _to_array(v)
+        if a is None:
+            return self.err(p, v, f"numbers{_unit(p)} (a number or rectangular nested list of numbers, shape {shown})")
+        ok = any(len(s) == a.ndim and all(x is None or x == y for x, y in zip(s, a.shape)) for s in shapes)
+        if not ok or (a.ndim and 0 in a.shape):
+            return self.err(p, v, f"shape {shown}; got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            return self.err(p, v, "finite numbers")
+        if positive and np.any(a <= 0):
+            return self.err(p, v, f"positive values{_unit(p)}")
+        if nonneg and np.any(a < 0):
+            return self.err(p, v, f"non-negative values{_unit(p)}")
+        return a.tolist() if a.ndim else float(a)
+
+    def choice(self, d, key, path, options, default=_MISSING):
+        v = d.get(key, default) if isinstance(d, dict) else default
+        p = f"{path}.{key}"
+        if v is _MISSING:
+            return self.err(p, v, f"one of {sorted(options)} (required key)")
+        if not isinstance(v, str) or v not in options:
+            return self.err(p, v, f"one of {sorted(options)}")
+        return v
+
+    def boolean(self, d, key, path, default):
+        v = d.get(key, default)
+        if not isinstance(v, bool):
+            return self.err(f"{path}.{key}", v, "true or false")
+        return v
+
+
+def _to_array(v):
+    def ok(x):
+        if isinstance(x, list):
+            return all(ok(y) for y in x)
+        return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+    if not ok(v):
+        return None
+    try:
+        return np.asarray(v, dtype=float)
+    except (ValueError, TypeError):  # ragged
+        return None
+
+
+# ---------------------------------------------------------------------------------------- spec
+@dataclasses.dataclass(frozen=True)
+class RunSettings:
+    """Run settings from ``[output]``: times in s; ``save_times`` includes ``t0``."""
+
+    t0: float
+    t_end: float
+    dt: float
+    save_times: np.ndarray
+    chunk_saves: int
+
+    @property
+    def n_steps(self) -> int:
+        return int(round((self.t_end - self.t0) / self.dt))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SceneSpec:
+    """A validated, normalised scene description (plain dicts/lists/floats, see the docs)."""
+
+    data: dict
+    source_text: str | None = None
+    source_format: str | None = None
+
+    def __eq__(self, other):
+        return isinstance(other, SceneSpec) and self.data == other.data
+
+    def __getitem__(self, key):
+        return self.data[key]
+
+    def to_dict(self) -> dict:
+        return copy.deepcopy(self.data)
+
+    @classmethod
+    def from_dict(cls, d: dict, source="scene") -> "SceneSpec":
+        """Validate a plain dict (the parsed file) and return the normalised spec."""
+        return cls(_validate(d, source))
+
+    def replace(self, **paths) -> "SceneSpec":
+        """A re-validated copy with keys changed: ``spec.replace(**{"rod.n_elements": 5})``."""
+        d = self.to_dict()
+        for path, v in paths.items():
+            *head, last = path.split(".")
+            node = d
+            for k in head:
+                node = node.setdefault(k, {})
+            node[last] = v
+        return SceneSpec.from_dict(d)
+
+    def text(self, fmt="toml") -> str:
+        """The file text (the source text when loaded and unchanged, else freshly written)."""
+        return dumps_scene(self, fmt)
+
+    def build(self, dtype=None):
+        """``(Scene, integrator, RunSettings)`` from the description."""
+        return _build(self.data, dtype)
+
+    def build_scene(self, dtype=None):
+        """Only the :class:`jaxbeam.Scene` (works when the integrator is not installed)."""
+        return _build(self.data, dtype, scene_only=True)
+
+    def run_settings(self) -> RunSettings:
+        return _run_settings(self.data["output"], self.data["integrator"]["dt"])
+
+
+# ---------------------------------------------------------------------------------------- validation
+def _validate(d, source="scene"):
+    V = _V()
+    if not isinstance(d, dict):
+        raise SceneFileError([("(top level)", _show(d), "a table")], source)
+    V.table(d, "", _TOP, _REQUIRED_TOP)
+    out = {}
+    # meta
+    meta = d.get("meta", {})
+    if V.table(meta, "meta", {"name", "description", "units"}) is not None:
+        m = {}
+        for k in ("name", "description"):
+            if k in meta:
+                if not isinstance(meta[k], str):
+                    V.err(f"meta.{k}", meta[k], "a string")
+                else:
+                    m[k] = meta[k]
+        u = meta.get("units", "SI")
+        if u != "SI":
+            V.err("meta.units", u, '"SI" (all values are in SI base units: m, kg, s, A, T, Pa, N)')
+        m["units"] = "SI"
+        out["meta"] = m
+    # rod
+    rod = d.get("rod", {})
+    n = None
+    if V.table(rod, "rod", {"length", "n_elements", "origin", "direction", "shear_correction", "section", "material", "magnetisation", "dtype"}, ("length", "n_elements", "section", "material")) is not None:
+        r = {}
+        r["length"] = V.num(rod, "length", "rod", low=0)
+        n = r["n_elements"] = V.num(rod, "n_elements", "rod", integer=True, low=1, low_open=False)
+        N = n if isinstance(n, int) else None
+        r["origin"] = V.array(rod, "origin", "rod", [(3,)], default=[0.0, 0.0, 0.0])
+        dvec = V.array(rod, "direction", "rod", [(3,)], default=[1.0, 0.0, 0.0])
+        if dvec is not None and np.linalg.norm(dvec) == 0:
+            dvec = V.err("rod.direction", dvec, "a non-zero 3-vector")
+        r["direction"] = dvec
+        per = [(), (N,)]
+        r["shear_correction"] = V.array(rod, "shear_correction", "rod", per, default=1.0, positive=True)
+        r["dtype"] = V.choice(rod, "dtype", "rod", {"float64", "float32"}, default="float64")
+        # section
+        sec = rod.get("section", {})
+        if V.table(sec, "rod.section", {"kind", *{k for v in _SECTIONS.values() for k in v}}, ("kind",)) is not None:
+            kind = V.choice(sec, "kind", "rod.section", set(_SECTIONS))
+            s = {"kind": kind}
+            if kind is not None:
+                for k in sec:
+                    if k != "kind" and k not in _SECTIONS[kind]:
+                        V.err(f"rod.section.{k}", sec[k], f"no such key for kind {kind!r} (allowed: {', '.join(_SECTIONS[kind])})")
+                for k in _SECTIONS[kind]:
+                    nonneg = k == "inner_radius"
+                    dflt = 0.0 if nonneg else _MISSING
+                    s[k] = V.array(sec, k, "rod.section", per, default=dflt, positive=not nonneg, nonneg=nonneg)
+                if kind == "tube" and s["outer_radius"] is not None and s["inner_radius"] is not None:
+                    if np.any(np.asarray(s["inner_radius"]) >= np.asarray(s["outer_radius"])):
+                        V.err("rod.section.inner_radius", s["inner_radius"], "values smaller than rod.section.outer_radius")
+            r["section"] = s
+        # material
+        mat = rod.get("material", {})
+        if V.table(mat, "rod.material", {"E", "nu", "G", "rho"}, ("E", "rho")) is not None:
+            mm = {"E": V.array(mat, "E", "rod.material", per, positive=True),
+                  "rho": V.array(mat, "rho", "rod.material", per, positive=True)}
+            if ("nu" in mat) == ("G" in mat):
+                V.err("rod.material.nu", mat.get("nu", _MISSING), "exactly one of rod.material.nu (Poisson ratio) or rod.material.G (shear modulus, Pa)")
+            elif "nu" in mat:
+                nu = V.array(mat, "nu", "rod.material", per)
+                if nu is not None and (np.any(np.asarray(nu) <= -1) or np.any(np.asarray(nu) > 0.5)):
+                    nu = V.err("rod.material.nu", nu, "Poisson ratio in (-1, 0.5]")
+                mm["nu"] = nu
+            else:
+                mm["G"] = V.array(mat, "G", "rod.material", per, positive=True)
+            r["material"] = mm
+        # magnetisation
+        mag = rod.get("magnetisation")
+        if mag is not None and V.table(mag, "rod.magnetisation", {"kind", "M", "mu"}, ("kind",)) is not None:
+            kind = V.choice(mag, "kind", "rod.magnetisation", {"axial", "vector", "dipole_per_length"})
+            g = {"kind": kind}
+            need = {"axial": "M", "vector": "M", "dipole_per_length": "mu"}.get(kind)
+            shapes = {"axial": per, "vector": [(3,), (N, 3)], "dipole_per_length": [(3,), (N, 3)]}.get(kind)
+            if kind is not None:
+                for k in mag:
+                    if k not in ("kind", need):
+                        V.err(f"rod.magnetisation.{k}", mag[k], f"no such key for kind {kind!r} (use {need})")
+                g[need] = V.array(mag, need, "rod.magnetisation", shapes)
+            r["magnetisation"] = g
+        out["rod"] = r
+    N = n if isinstance(n, int) else None
+    # gravity
+    if "gravity" in d:
+        g = d["gravity"]
+        if V.table(g, "gravity", {"g"}, ("g",)) is not None:
+            out["gravity"] = {"g": V.array(g, "g", "gravity", [(3,)])}
+    # fields
+    fl = d.get("fields", [])
+    if not isinstance(fl, list):
+        V.err("fields", fl, "an array of tables ([[fields]])")
+        fl = []
+    out["fields"] = [_field(V, f, f"fields[{i}]") for i, f in enumerate(fl)]
+    # loads
+    ll = d.get("loads", [])
+    if not isinstance(ll, list):
+        V.err("loads", ll, "an array of tables ([[loads]])")
+        ll = []
+    out["loads"] = [_load(V, f, f"loads[{i}]", N) for i, f in enumerate(ll)]
+    # boundary
+    b = d.get("boundary", {})
+    if V.table(b, "boundary", {"left", "right"}) is not None:
+        out["boundary"] = {side: _bc(V, b.get(side, dflt), f"boundary.{side}") for side, dflt in (("left", "clamped"), ("right", "free"))}
+    # damping
+    if "damping" in d:
+        dm = d["damping"]
+        if V.table(dm, "damping", {"kind", "F", "G", "alpha"}, ("kind",)) is not None:
+            kind = V.choice(dm, "kind", "damping", {"kelvin_voigt"})
+            shapes = [(), (3,), (N, 3)]
+            if "alpha" in dm:
+                if "F" in dm or "G" in dm:
+                    V.err("damping.alpha", dm["alpha"], "either damping.alpha or damping.F and damping.G, not both")
+                out["damping"] = {"kind": kind, "alpha": V.num(dm, "alpha", "damping", low=0, low_open=False)}
+            else:
+                out["damping"] = {"kind": kind, "F": V.array(dm, "F", "damping", shapes, nonneg=True),
+                                  "G": V.array(dm, "G", "damping", shapes, nonneg=True)}
+    if "drag" in d:
+        dr = d["drag"]
+        if V.table(dr, "drag", {"c", "c_rot"}) is not None:
+            shapes = [(), (None if N is None else N + 1,)]
+            out["drag"] = {"c": V.array(dr, "c", "drag", shapes, default=0.0, nonneg=True),
+                           "c_rot": V.array(dr, "c_rot", "drag", shapes, default=0.0, nonneg=True)}
+    # integrator
+    it = d.get("integrator", {})
+    dt = None
+    if V.table(it, "integrator", {"kind", "dt", "options"}, ("kind", "dt")) is not None:
+        kind = V.choice(it, "kind", "integrator", set(INTEGRATORS))
+        dt = V.num(it, "dt", "integrator", low=0)
+        opts = it.get("options", {})
+        o = {}
+        if V.table(opts, "integrator.options", set(opts) if isinstance(opts, dict) else set()) is not None:
+            allowed = _integrator_options(kind)
+            for k, v in opts.items():
+                if allowed is not None and k not in allowed:
+                    V.err(f"integrator.options.{k}", v, f"an option of {INTEGRATORS[kind]} ({', '.join(sorted(allowed))})")
+                elif not isinstance(v, (bool, int, float, str)):
+                    V.err(f"integrator.options.{k}", v, "a number, boolean or string")
+                else:
+                    o[k] = v
+        out["integrator"] = {"kind": kind, "dt": dt, "options": o}
+    # output
+    op = d.get("output", {})
+    if V.table(op, "output", {"t_end", "t0", "save_every", "save_interval", "save_times", "chunk_saves"}, ("t_end",)) is not None:
+        t0 = V.num(op, "t0", "output", default=0.0)
+        t_end = V.num(op, "t_end", "output", low=t0 if t0 is not None else None)
+        o = {"t0": t0, "t_end": t_end}
+        given = [k for k in ("save_every", "save_interval", "save_times") if k in op]
+        if len(given) > 1:
+            V.err(f"output.{given[1]}", op[given[1]], f"only one of output.save_every / save_interval / save_times (also found {given[0]})")
+        elif given:
+            k = given[0]
+            if k == "save_every":
+                o[k] = V.num(op, k, "output", integer=True, low=1, low_open=False)
+            elif k == "save_interval":
+                o[k] = V.num(op, k, "output", low=0)
+            else:
+                o[k] = V.array(op, k, "output", [(None,)])
+        o["chunk_saves"] = V.num(op, "chunk_saves", "output", integer=True, low=1, low_open=False, default=10)
+        if None not in (t0, t_end, dt):
+            _check_grid(V, o, dt)
+        out["output"] = o
+    if V.problems:
+        raise SceneFileError(V.problems, source)
+    return out
+
+
+def _check_grid(V, o, dt):
+    t0, t1 = o["t0"], o["t_end"]
+    n = (t1 - t0) / dt
+    if abs(n - round(n)) > 1e-6 or round(n) < 1:
+        V.err("output.t_end", t1, f"t0 + a positive whole number of steps integrator.dt = {dt!r} s ((t_end − t0)/dt = {n:.6g})")
+        return
+    n = int(round(n))
+    if o.get("save_every") is not None and n % o["save_every"]:
+        V.err("output.save_every", o["save_every"], f"a divisor of the number of steps {n}")
+    if o.get("save_interval") is not None:
+        k = o["save_interval"] / dt
+        if abs(k - round(k)) > 1e-6 or round(k) < 1 or n % int(round(k)):
+            V.err("output.save_interval", o["save_interval"], f"a whole number of steps dt = {dt!r} s that divides the run of {n} steps")
+    if o.get("save_times") is not None:
+        ts = np.asarray(o["save_times"])
+        k = (ts - t0) / dt
+        if np.any(np.abs(k - np.rint(k)) > 1e-6) or np.any(ts < t0) or np.any(ts > t1 + 1e-12 * abs(t1)) or np.any(np.diff(ts) <= 0):
+            V.err("output.save_times", o["save_times"], f"ascending times in [t0, t_end] on the step grid t0 + k·dt (dt = {dt!r} s)")
+
+
+def _integrator_options(kind):
+    cls = _integrator_class(kind)
+    if cls is None:
+        return None
+    return {f.name for f in dataclasses.fields(cls)} - {"dt"}
+
+
+def _integrator_class(kind):
+    name = INTEGRATORS.get(kind)
+    if name is None:
+        return None
+    from . import integrators
+
+    cls = getattr(integrators, name, None)
+    if cls is None:
+        import jaxbeam
+
+        cls = getattr(jaxbeam, name, None)
+    return cls
+
+
+def _scale(V, s, p):
+    if s is None:
+        return None
+    if V.table(s, p, {"times", "values"}, ("times", "values")) is None:
+        return None
+    t = V.array(s, "times", p, [(None,)])
+    v = V.array(s, "values", p, [(None,)])
+    if t is not None and v is not None:
+        if len(t) != len(v) or len(t) < 2:
+            V.err(f"{p}.values", v, f"as many values as {p}.times ({len(t)}), at least 2")
+        elif np.any(np.diff(t) <= 0):
+            V.err(f"{p}.times", t, "strictly increasing times in s")
+    return {"times": t, "values": v}
+
+
+def _field(V, f, p):
+    if V.table(f, p, {"kind", "b", "times", "values", "position", "moment"}, ("kind",)) is None:
+        return None
+    kind = V.choice(f, "kind", p, set(_FIELDS))
+    if kind is None:
+        return None
+    req, opt = _FIELDS[kind]
+    for k in f:
+        if k != "kind" and k not in req | opt:
+            V.err(f"{p}.{k}", f[k], f"no such key for kind {kind!r} (allowed: {', '.join(sorted(req | opt))})")
+    o = {"kind": kind}
+    if kind == "uniform":
+        o["b"] = V.array(f, "b", p, [(3,)])
+    elif kind in ("piecewise_linear", "spline"):
+        t = o["times"] = V.array(f, "times", p, [(None,)])
+        K = len(t) if t is not None else None
+        o["values"] = V.array(f, "values", p, [(K, 3)])
+        if t is not None:
+            if len(t) < 2 or np.any(np.diff(t) <= 0):
+                V.err(f"{p}.times", t, "at least 2 strictly increasing times in s")
+            elif kind == "spline" and np.ptp(np.diff(t)) > 1e-9 * (t[-1] - t[0]):
+                V.err(f"{p}.times", t, "equally spaced times (the spline assumes a uniform grid)")
+    else:
+        t = V.array(f, "times", p, [(None,)], default=None)
+        if t is None:
+            o["position"] = V.array(f, "position", p, [(3,)])
+            o["moment"] = V.array(f, "moment", p, [(3,)])
+        else:
+            o["times"] = t
+            K = len(t)
+            if K < 2 or np.any(np.diff(t) <= 0):
+                V.err(f"{p}.times", t, "at least 2 strictly increasing times in s")
+            o["position"] = V.array(f, "position", p, [(K, 3)])
+            o["moment"] = V.array(f, "moment", p, [(3,), (K, 3)])
+    return o
+
+
+def _load(V, f, p, N):
+    if V.table(f, p, {"kind", "force", "moment", "f", "tau", "end", "follower", "scale"}, ("kind",)) is None:
+        return None
+    kind = V.choice(f, "kind", p, set(_LOADS))
+    if kind is None:
+        return None
+    vec, opt = _LOADS[kind]
+    for k in f:
+        if k not in ("kind", vec) and k not in opt:
+            V.err(f"{p}.{k}", f[k], f"no such key for kind {kind!r} (allowed: {', '.join(sorted({vec} | opt))})")
+    shapes = [(3,)] if kind.startswith("end") else [(3,), (None if N is None else N + 1, 3)]
+    o = {"kind": kind, vec: V.array(f, vec, p, shapes)}
+    if "end" in opt:
+        o["end"] = V.choice(f, "end", p, {"left", "right"}, default="right")
+    o["follower"] = V.boolean(f, "follower", p, False)
+    if "scale" in f:
+        o["scale"] = _scale(V, f["scale"], f"{p}.scale")
+    return o
+
+
+def _bc(V, b, p):
+    if isinstance(b, str):
+        b = {"kind": b}
+    if V.table(b, p, {"kind", "position", "rotation"}, ("kind",)) is None:
+        return None
+    kind = V.choice(b, "kind", p, set(_BCS))
+    if kind is None:
+        return None
+    o = {"kind": kind}
+    for k in b:
+        if k != "kind" and k not in _BCS[kind]:
+            V.err(f"{p}.{k}", b[k], f"no such key for a {kind} end (allowed: {', '.join(sorted(_BCS[kind])) or 'none'})")
+    if "position" in b and "position" in _BCS[kind]:
+        o["position"] = V.array(b, "position", p, [(3,)])
+    if "rotation" in b and "rotation" in _BCS[kind]:
+        R = V.array(b, "rotation", p, [(3, 3)])
+        if R is not None:
+            a = np.asarray(R)
+            if np.max(np.abs(a.T @ a - np.eye(3))) > 1e-9 or abs(np.linalg.det(a) - 1) > 1e-9:
+                R = V.err(f"{p}.rotation", R, "a rotation matrix (orthogonal, det +1, rows as nested lists)")
+        o["rotation"] = R
+    return o
+
+
+# ---------------------------------------------------------------------------------------- build
+class PiecewiseLinearScale:
+    """Hashable time factor ``s(t)`` interpolated linearly (held outside) for loads' ``scale``."""
+
+    def __init__(self, times, values):
+        self.times, self.values = tuple(float(x) for x in times), tuple(float(x) for x in values)
+
+    def __call__(self, t):
+        import jax.numpy as jnp
+
+        return jnp.interp(t, jnp.asarray(self.times), jnp.asarray(self.values))
+
+    def __hash__(self):
+        return hash((self.times, self.values))
+
+    def __eq__(self, other):
+        return isinstance(other, PiecewiseLinearScale) and (self.times, self.values) == (other.times, other.values)
+
+
+def _build(d, dtype=None, scene_only=False):
+    import jax.numpy as jnp
+
+    from . import boundary as B
+    from . import fields as Fm
+    from .rod import CircularSection, Material, RectangularSection, Rod, TubeSection
+    from .scene import Drag, KelvinVoigt, Scene
+
+    r = d["rod"]
+    dtype = dtype or jnp.dtype(r["dtype"])
+    if dtype == jnp.float64 and not jnp.asarray(1.0, jnp.float64).dtype == jnp.float64:
+        raise RuntimeError("rod.dtype = 'float64' needs jax_enable_x64 (jax.config.update('jax_enable_x64', True))")
+    A_ = lambda x: jnp.asarray(x, dtype)
+    s = r["section"]
+    if s["kind"] == "circular":
+        section = CircularSection(A_(s["radius"]))
+    elif s["kind"] == "tube":
+        section = TubeSection(A_(s["outer_radius"]), A_(s["inner_radius"]))
+    else:
+        section = RectangularSection(A_(s["width"]), A_(s["height"]))
+    m = r["material"]
+    material = Material(E=A_(m["E"]), rho=A_(m["rho"]), **({"nu": A_(m["nu"])} if "nu" in m else {"G": A_(m["G"])}))
+    n = r["n_elements"]
+    mu = 0.0
+    g = r.get("magnetisation")
+    if g is not None:
+        area = jnp.broadcast_to(section.properties()[0], (n,))
+        if g["kind"] == "axial":
+            mu = jnp.stack([A_(g["M"]) * area, jnp.zeros_like(area), jnp.zeros_like(area)], -1)
+        elif g["kind"] == "vector":
+            mu = A_(g["M"]) * area[:, None]
+        else:
+            mu = A_(g["mu"])
+    rod = Rod.straight(r["length"], n, section, material, shear_correction=A_(r["shear_correction"]), mu=mu,
+                       origin=tuple(r["origin"]), direction=tuple(r["direction"]), dtype=dtype)
+    fields = []
+    for f in d["fields"]:
+        if f["kind"] == "uniform":
+            fields.append(Fm.UniformField(A_(f["b"])))
+        elif f["kind"] == "piecewise_linear":
+            fields.append(Fm.PiecewiseLinearField(A_(f["times"]), A_(f["values"])))
+        elif f["kind"] == "spline":
+            fields.append(Fm.SplineField(A_(f["times"]), A_(f["values"])))
+        else:
+            fields.append(Fm.DipoleSource(A_(f["position"]), A_(f["moment"]), None if "times" not in f else A_(f["times"])))
+    field = None if not fields else fields[0] if len(fields) == 1 else Fm.SumField(*fields)
+    loads = []
+    for l in d["loads"]:
+        kw = {"follower": l["follower"]}
+        if l.get("scale") is not None:
+            kw["scale"] = PiecewiseLinearScale(l["scale"]["times"], l["scale"]["values"])
+        if "end" in l:
+            kw["end"] = l["end"]
+        cls = {"end_force": B.EndForce, "end_moment": B.EndMoment, "distributed_force": B.DistributedForce,
+               "distributed_torque": B.DistributedTorque}[l["kind"]]
+        loads.append(cls(A_(l[_LOADS[l["kind"]][0]]), **kw))
+
+    def bc(b):
+        kw = {k: A_(v) for k, v in b.items() if k != "kind"}
+        return {"free": B.Free, "pinned": B.Pinned, "clamped": B.Clamped}[b["kind"]](**kw)
+
+    damping = None
+    if "damping" in d:
+        dm = d["damping"]
+        damping = KelvinVoigt.from_ratio(rod, A_(dm["alpha"])) if "alpha" in dm else KelvinVoigt(A_(dm["F"]), A_(dm["G"]))
+    drag = Drag(A_(d["drag"]["c"]), A_(d["drag"]["c_rot"])) if "drag" in d else None
+    scene = Scene(rod, left=bc(d["boundary"]["left"]), right=bc(d["boundary"]["right"]),
+                  gravity=A_(d["gravity"]["g"]) if "gravity" in d else None, field=field, loads=tuple(loads),
+                  damping=damping, drag=drag)
+    if scene_only:
+        return scene
+    it = d["integrator"]
+    cls = _integrator_class(it["kind"])
+    if cls is None:
+        raise ValueError(f"integrator.kind = {it['kind']!r}: {INTEGRATORS[it['kind']]} is not available in this jaxbeam")
+    integrator = cls(dt=it["dt"], **it["options"])
+    return scene, integrator, _run_settings(d["output"], it["dt"])
+
+
+def _run_settings(o, dt):
+    t0, t1 = o["t0"], o["t_end"]
+    n = int(round((t1 - t0) / dt))
+    if o.get("save_times") is not None:
+        k = np.rint((np.asarray(o["save_times"]) - t0) / dt).astype(int)
+    elif o.get("save_interval") is not None:
+        k = np.arange(0, n + 1, int(round(o["save_interval"] / dt)))
+    elif o.get("save_every") is not None:
+        k = np.arange(0, n + 1, o["save_every"])
+    else:
+        k = np.array([0, n])
+    k = np.union1d([0], k)
+    return RunSettings(t0=t0, t_end=t1, dt=dt, save_times=t0 + k * dt, chunk_saves=o["chunk_saves"])
+
+
+# ---------------------------------------------------------------------------------------- I/O
+def loads_scene(text: str, fmt: str = "toml", source="scene") -> SceneSpec:
+    """Parse and validate scene text (``fmt``: ``"toml"`` or ``"json"``)."""
+    try:
+        d = tomllib.loads(text) if fmt == "toml" else json.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+        raise SceneFileError([("(file)", "unparsable text", f"valid {fmt.upper()} ({e})")], source) from None
+    spec = SceneSpec.from_dict(d, source)
+    return SceneSpec(spec.data, text, fmt)
+
+
+def load_scene(path) -> SceneSpec:
+    """Read and validate a ``.toml`` or ``.json`` scene file (raises :class:`SceneFileError`)."""
+    p = Path(path)
+    fmt = {".toml": "toml", ".json": "json"}.get(p.suffix.lower())
+    if fmt is None:
+        raise SceneFileError([("(file)", repr(p.name), "a .toml or .json file")], str(p))
+    return loads_scene(p.read_text(encoding="utf-8"), fmt, str(p))
+
+
+def _clean(d):
+    """Drop None values (absent optional keys) recursively."""
+    if isinstance(d, dict):
+        return {k: _clean(v) for k, v in d.items() if v is not None}
+    if isinstance(d, list):
+        return [_clean(v) for v in d]
+    return d
+
+
+def dumps_scene(spec: SceneSpec, fmt: str = "toml") -> str:
+    d = _clean(spec.data if isinstance(spec, SceneSpec) else SceneSpec.from_dict(spec).data)
+    d = {k: v for k, v in d.items() if v != []}  # empty [[fields]] / [[loads]] are the default
+    if fmt == "json":
+        return json.dumps(d, indent=2) + "\n"
+    return "# jaxbeam scene file: SI units throughout; schema in docs/scene_files.md\n" + dump_toml(d)
+
+
+def save_scene(spec: SceneSpec, path) -> Path:
+    """Write ``spec`` as TOML or JSON (by the suffix of ``path``)."""
+    p = Path(path)
+    fmt = "json" if p.suffix.lower() == ".json" else "toml"
+    p.write_text(dumps_scene(spec, fmt), encoding="utf-8")
+    return p
+
+
+def _tv(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError("TOML writer: non-finite float")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list):
+        return "[" + ", ".join(_tv(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_key(k)} = {_tv(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"TOML writer: cannot write {type(v).__name__}")
+
+
+def _key(k):
+    return k if k.replace("_", "").replace("-", "").isalnum() and k.isascii() else json.dumps(k)
+
+
+def dump_toml(d: dict) -> str:
+    """Minimal TOML writer for plain dicts (tables, arrays of tables, scalars, nested lists)."""
+    lines = []
+
+    def is_tables(v):
+        return isinstance(v, list) and v and all(isinstance(x, dict) for x in v)
+
+    def emit(table, prefix, header):
+        scal = {k: v for k, v in table.items() if not isinstance(v, dict) and not is_tables(v)}
+        if header is not None and (scal or not any(isinstance(v, dict) or is_tables(v) for v in table.values())):
+            lines.append("")
+            lines.append(header)
+        for k, v in scal.items():
+            lines.append(f"{_key(k)} = {_tv(v)}")
+        for k, v in table.items():
+            name = f"{prefix}{_key(k)}"
+            if isinstance(v, dict):
+                emit(v, name + ".", f"[{name}]")
+            elif is_tables(v):
+                for x in v:
+                    lines.append("")
+                    lines.append(f"[[{name}]]")
+                    emit(x, name + ".", None)
+
+    emit(d, "", None)
+    return "\n".join(lines).lstrip("\n") + "\n"

@@ -1,0 +1,134 @@
+"""Implicit integrators (generalized-α, variational midpoint): order, momentum, numerical damping,
+energy, non-convergence."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbeam as jb
+from jaxbeam.integrators.genalpha import GeneralizedAlpha, genalpha_parameters
+from jaxbeam.integrators.midpoint import ImplicitMidpoint
+from helpers import soft_rod
+
+
+@eqx.filter_jit
+def _run(scene, integ, n):
+    """n steps (dynamic) from rest; returns final state, max |H − H₀|, all converged."""
+    s0 = scene.initial_state()
+    aux = integ.init(scene, s0, 0.0)
+    H0 = jb.energies(scene, s0, 0.0).total
+
+    def body(k, c):
+        s, a, err, ok = c
+        t = k * integ.dt
+        s, a, st = integ.step(scene, s, a, t, s0)
+        err = jnp.maximum(err, jnp.abs(jb.energies(scene, s, t + integ.dt).total - H0))
+        return s, a, err, ok & st.converged
+
+    s, a, err, ok = jax.lax.fori_loop(0, n, body, (s0, aux, jnp.zeros(()), jnp.asarray(True)))
+    return s, err, ok
+
+
+def _p1_small(n=6):
+    return jb.Scene(soft_rod(n), gravity=jnp.array([0.0, 0.0, -9.81]))
+
+
+@pytest.mark.parametrize("kind", ["genalpha", "midpoint"])
+def test_second_order_convergence(kind):
+    scene = _p1_small()
+    T = 0.01
+    mk = (lambda dt: GeneralizedAlpha(jnp.asarray(dt), rho_inf=jnp.asarray(0.9))) if kind == "genalpha" else (
+        lambda dt: ImplicitMidpoint(jnp.asarray(dt)))
+    tips = []
+    for dt in [1e-4, 5e-5, 2.5e-5, 1.25e-5]:
+        s, _, ok = _run(scene, mk(dt), jnp.asarray(int(round(T / dt))))
+        assert bool(ok)
+        tips.append(np.asarray(s.phi[-1]))
+    d = [np.linalg.norm(tips[i] - tips[i + 1]) for i in range(3)]
+    orders = np.log2(np.array(d[:-1]) / np.array(d[1:]))
+    assert np.all(np.abs(orders - 2) < 0.2), (d, orders)
+    assert d[-1] < 1e-5 * 0.05
+
+
+def test_midpoint_conserves_momenta_on_free_rod():
+    rod = soft_rod(8)
+    scene = jb.Scene(rod, left=jb.Free(), right=jb.Free())
+    s = rod.arc_length()
+    phi = jnp.stack([s, 0.004 * jnp.sin(40 * s), 0.002 * s], -1)
+    rng = np.random.default_rng(0)
+    v = jnp.asarray(0.5 * rng.standard_normal(phi.shape))
+    w = jnp.asarray(20.0 * rng.standard_normal(phi.shape))
+    x0 = scene.initial_state(phi=phi, v=v, omega=w)
+    integ = ImplicitMidpoint(2e-4, rtol=1e-12, atol=1e-14)
+    n = 100
+    sol = jb.simulate(scene, integ, x0, t1=n * 2e-4, save_every=10)
+    P = jax.vmap(lambda st: jb.linear_momentum(scene, st))(sol.states)
+    L = jax.vmap(lambda st: jb.angular_momentum(scene, st))(sol.states)
+    sp, sl = jb.momentum_scales(scene, x0)
+    tol = 1e-12 * n * 10  # Newton tolerance × steps (with a round-off factor of 10)
+    assert float(jnp.max(jnp.abs(P - P[0]))) / float(sp) < tol
+    assert float(jnp.max(jnp.abs(L - L[0]))) / float(sl) < tol
+    assert float(jnp.max(jnp.abs(sol.states.phi[-1] - x0.phi))) > 1e-4  # it did move
+
+
+@jax.jit
+def _one_step_matrix(rho):
+    # one element, clamped–free, no loads: a linear 6-DOF system about rest whose modes all have
+    # h·ω ≥ ~1e4 at this step; the one-step map linearised about rest has spectral radius ρ∞.
+    rod = soft_rod(1, length=0.01)
+    scene = jb.Scene(rod)
+    integ = GeneralizedAlpha(1.0, rho_inf=rho, rtol=1e-13)
+    s0 = scene.initial_state()
+
+    def step(z):  # z = (dφ, dθ, v, ω, a, v̇) of node 1, 24 numbers
+        z = z.reshape(4, 6)
+        phi = s0.phi.at[1].add(z[0, :3])
+        R = s0.R.at[1].set(s0.R[1] @ jb.lie.exp_so3(z[0, 3:]))
+        st = jb.RodState(phi, R, s0.v.at[1].set(z[1, :3]), s0.omega.at[1].set(z[1, 3:]))
+        a = jnp.zeros((2, 6)).at[1].set(z[2])
+        vd = jnp.zeros((2, 6)).at[1].set(z[3])
+        new, (a1, vd1), _ = integ.step(scene, st, (a, vd), 0.0, s0)
+        dth = jb.lie.log_so3(s0.R[1].T @ new.R[1])
+        return jnp.concatenate([new.phi[1] - s0.phi[1], dth, new.v[1], new.omega[1], a1[1], vd1[1]])
+
+    return jax.jacfwd(step)(jnp.zeros(24))
+
+
+def test_genalpha_spectral_radius_of_stiff_modes():
+    for rho in [0.0, 0.5, 0.9]:
+        A = _one_step_matrix(jnp.asarray(rho))
+        radius = np.max(np.abs(np.linalg.eigvals(np.asarray(A))))
+        assert abs(radius - rho) < 0.02, (radius, rho)
+
+
+def test_genalpha_rho1_energy_error_second_order():
+    scene = _p1_small()
+    T = 0.01
+    errs = []
+    for dt in [1e-4, 5e-5, 2.5e-5]:
+        _, err, ok = _run(scene, GeneralizedAlpha(jnp.asarray(dt), rho_inf=jnp.asarray(1.0)), jnp.asarray(int(round(T / dt))))
+        assert bool(ok)
+        errs.append(float(err))
+    scale = float(jnp.sum(scene.rod.node_mass())) * 9.81 * 0.05
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert errs[-1] / scale < 1e-3
+    assert np.all(np.abs(orders - 2) < 0.25), (errs, orders)
+
+
+def test_genalpha_parameters():
+    am, af, g, b = genalpha_parameters(1.0)
+    np.testing.assert_allclose([am, af, g, b], [0.5, 0.5, 0.5, 0.25])
+    am, af, g, b = genalpha_parameters(0.0)
+    np.testing.assert_allclose([am, af, g, b], [-1.0, 0.0, 1.5, 1.0])
+
+
+def test_impossible_step_raises_nonconvergence():
+    cls = GeneralizedAlpha
+    rod = soft_rod(6)
+    scene = jb.Scene(rod, loads=(jb.EndForce(jnp.array([0.0, 0.0, 1e3])),))
+    with pytest.raises(jb.SimulationError, match=r"did not converge at step 1 \(t = 0.01 s\)"):
+        jb.simulate(scene, cls(1e-2, max_iter=1), t1=0.02)
+    sol = jb.simulate(scene, cls(1e-2, max_iter=1), t1=0.02, throw=False)
+    assert int(sol.unconverged_step) == 1 and not bool(sol.converged[-1])
