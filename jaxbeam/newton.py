@@ -83,7 +83,7 @@ class NewtonStats(eqx.Module):
     linear_ok: jax.Array
 
 
-def _newton_loop(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps):
+def _newton_loop(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps, lin_rtol):
     from .blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
 
     r0 = residual(d0, base0, args)
@@ -97,7 +97,7 @@ def _newton_loop(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_st
     def body(c):
         base, r, k, lin = c
         J = assemble_block_tridiagonal(lambda d: residual(d, base, args), d0)
-        dx, lin_ok = block_tridiagonal_solve(J, -r)
+        dx, lin_ok = block_tridiagonal_solve(J, -r, rtol=lin_rtol)
         dx = jnp.where(lin_ok, dx, 0.0)
         nr = jnp.max(jnp.abs(r))
 
@@ -124,28 +124,30 @@ def _newton_loop(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_st
     return base, NewtonStats(k, rel, conv, lin)
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 5, 6, 7, 8))
-def _newton_block(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps):
-    return _newton_loop(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps)
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 5, 6, 7, 8, 9))
+def _newton_block(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps, lin_rtol):
+    return _newton_loop(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps, lin_rtol)
 
 
 @_newton_block.defjvp
-def _newton_block_jvp(residual, retract, rtol, atol, max_iter, ls_steps, primals, tangents):
+def _newton_block_jvp(residual, retract, rtol, atol, max_iter, ls_steps, lin_rtol, primals, tangents):
     from .blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
 
     base0, args, d0 = primals
     _, dargs, _ = tangents
-    base, stats = _newton_block(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps)
+    base, stats = _newton_block(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps, lin_rtol)
     J = assemble_block_tridiagonal(lambda d: residual(d, base, args), d0)
     _, dr = jax.jvp(lambda a: residual(d0, base, a), (args,), (dargs,))
-    ddelta, _ = block_tridiagonal_solve(J, -dr)
+    ddelta, _ = block_tridiagonal_solve(J, -dr, rtol=lin_rtol)
     _, dbase = jax.jvp(lambda d: retract(base, d), (d0,), (ddelta,))
     zero_stats = jax.tree.map(lambda x: jnp.zeros_like(x) if jnp.issubdtype(x.dtype, jnp.inexact)
                               else np.zeros(x.shape, jax.dtypes.float0), stats)
     return (base, stats), (dbase, zero_stats)
 
 
-def newton_block(residual, retract, base0, args, d0, *, rtol=None, atol=0.0, max_iter=30, ls_steps=12):
+def newton_block(
+    residual, retract, base0, args, d0, *, rtol=None, atol=0.0, max_iter=30, ls_steps=12, lin_rtol=None
+):
     """Newton's method for a rod-shaped problem with a block-tridiagonal Jacobian.
 
     ``residual(delta, base, args)`` maps an increment ``delta`` (n, b) about the configuration
@@ -154,10 +156,13 @@ def newton_block(residual, retract, base0, args, d0, *, rtol=None, atol=0.0, max
     (e.g. ``φ + dφ``, ``R exp(dθ)``); ``d0`` is the zero increment. Each iteration assembles the
     Jacobian with coloured JVPs, solves it by O(n) block LU, backtracks on the residual max-norm,
     and retracts. Stops at ``max|r| ≤ max(rtol·max|r₀|, atol)`` (default ``rtol = 1e3·eps``).
+    ``lin_rtol`` is the block LU's pivot threshold for breakdown (default 100·eps relative to the
+    block; pass 0.0 for badly scaled but well-posed Jacobians).
 
     Returns ``(base, NewtonStats)``. The solution is differentiable with respect to ``args`` by
     the implicit function theorem (one block solve per tangent; reverse mode by transposition),
     never through the iterations. The caller decides what to do with an unconverged result."""
     if rtol is None:
         rtol = 1e3 * float(jnp.finfo(d0.dtype).eps)
-    return _newton_block(residual, retract, base0, args, d0, float(rtol), float(atol), int(max_iter), int(ls_steps))
+    lin = None if lin_rtol is None else float(lin_rtol)
+    return _newton_block(residual, retract, base0, args, d0, float(rtol), float(atol), int(max_iter), int(ls_steps), lin)

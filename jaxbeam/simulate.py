@@ -22,6 +22,8 @@ from .scene import RodState, Scene
 
 __all__ = ["simulate", "Solution", "SimulationError", "save_steps"]
 
+COARSE_TRACE = 1.0 + 2.0 * math.cos(0.9 * math.pi)  # trace of a rotation by 0.9·π
+
 
 class SimulationError(RuntimeError):
     """A rollout produced a non-finite state or a solve did not converge."""
@@ -33,8 +35,9 @@ class Solution(eqx.Module):
     ``ts`` (S,), ``states`` (a :class:`RodState` with a leading save axis S), per-save solver
     statistics over the steps since the previous save (``iterations``: max Newton iterations,
     ``residual``: max relative residual, ``converged``: all steps converged), ``failed_step``
-    (first step whose state is not finite, −1 if none) and ``unconverged_step`` (first step whose
-    solve did not converge, −1 if none)."""
+    (first step whose state is not finite, −1 if none), ``unconverged_step`` (first step whose
+    solve did not converge, −1 if none) and ``coarse_step`` (first step where the relative rotation
+    of two neighbouring sections exceeded 0.9·π: the mesh is too coarse for the curvature)."""
 
     ts: jax.Array
     states: RodState
@@ -43,6 +46,7 @@ class Solution(eqx.Module):
     converged: jax.Array
     failed_step: jax.Array
     unconverged_step: jax.Array
+    coarse_step: jax.Array
     dt: float = eqx.field(static=True)
     t0: float = eqx.field(static=True)
 
@@ -93,25 +97,29 @@ def _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint):
     aux0 = integrator.init(scene, state0, t0)
 
     def one_step(c):
-        state, aux, k, agg, bad, unconv = c
+        state, aux, k, agg, bad, unconv, coarse = c
         t = t0 + k.astype(dtype) * dt
         state, aux, st = integrator.step(scene, state, aux, t, state0)
         k1 = k + 1
         finite = jnp.all(jnp.isfinite(state.phi)) & jnp.all(jnp.isfinite(state.omega)) & jnp.all(jnp.isfinite(state.R))
         bad = jnp.where((bad < 0) & ~finite, k1, bad)
         unconv = jnp.where((unconv < 0) & ~st.converged, k1, unconv)
-        return state, aux, k1, _aggregate(agg, st), bad, unconv
+        # tr(R_jᵀR_{j+1}) = 1 + 2 cos θ_j: flag θ_j > 0.9π (log near its cut: mesh too coarse)
+        tr = jnp.einsum("nij,nij->n", state.R[:-1], state.R[1:])
+        too_coarse = jnp.any(tr < COARSE_TRACE)
+        coarse = jnp.where((coarse < 0) & too_coarse, k1, coarse)
+        return state, aux, k1, _aggregate(agg, st), bad, unconv, coarse
 
     def chunk_fn(c, _):
-        state, aux, k, _, bad, unconv = c
-        c = (state, aux, k, StepStats.ok(dtype), bad, unconv)
+        state, aux, k, _, bad, unconv, coarse = c
+        c = (state, aux, k, StepStats.ok(dtype), bad, unconv, coarse)
         c = _scan_steps(one_step, c, chunk, checkpoint)
         return c, (c[0], c[3])
 
     neg = jnp.asarray(-1, jnp.int32)
-    c0 = (state0, aux0, jnp.asarray(0, jnp.int32), StepStats.ok(dtype), neg, neg)
+    c0 = (state0, aux0, jnp.asarray(0, jnp.int32), StepStats.ok(dtype), neg, neg, neg)
     cN, (states, stats) = jax.lax.scan(chunk_fn, c0, None, length=n_chunks)
-    return states, stats, cN[4], cN[5]
+    return states, stats, cN[4], cN[5], cN[6]
 
 
 def simulate(
@@ -157,10 +165,11 @@ def simulate(
     if concrete(state0.phi) is not None:
         integrator.check(scene, state0)
     if n_chunks > 0:
-        states, stats, bad, unconv = _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint)
+        t0_arr = jnp.asarray(t0, state0.phi.dtype)  # traced: chunked runs reuse one compilation
+        states, stats, bad, unconv, coarse = _rollout(scene, integrator, state0, t0_arr, chunk, n_chunks, checkpoint)
     else:
         states, stats = None, None
-        bad = unconv = jnp.asarray(-1, jnp.int32)
+        bad = unconv = coarse = jnp.asarray(-1, jnp.int32)
     # states after chunk c are at step (c+1)·chunk; the initial state is step 0
     all_states = _prepend(state0, states)
     idx = k // chunk
@@ -175,6 +184,7 @@ def simulate(
         converged=all_stats.converged[idx],
         failed_step=bad,
         unconverged_step=unconv,
+        coarse_step=coarse,
         dt=dt,
         t0=float(t0),
     )
@@ -190,15 +200,25 @@ def _prepend(first, rest):
 
 
 def _raise_on_failure(sol, scene, integrator):
-    bad, unconv = concrete(sol.failed_step), concrete(sol.unconverged_step)
-    if bad is None or unconv is None:  # traced: cannot format the step into the message
+    bad, unconv, coarse = concrete(sol.failed_step), concrete(sol.unconverged_step), concrete(sol.coarse_step)
+    if bad is None or unconv is None or coarse is None:  # traced: cannot format the step into the message
         states = eqx.error_if(
-            sol.states, (sol.failed_step >= 0) | (sol.unconverged_step >= 0),
-            "jaxbeam rollout produced a non-finite state or an unconverged solve; rerun with "
-            "throw=False and read Solution.failed_step / unconverged_step for the step and time",
+            sol.states, (sol.failed_step >= 0) | (sol.unconverged_step >= 0) | (sol.coarse_step >= 0),
+            "jaxbeam rollout produced a non-finite state, an unconverged solve or a mesh too coarse "
+            "for its curvature; rerun with throw=False and read Solution.failed_step / "
+            "unconverged_step / coarse_step for the step and time",
         )
         return eqx.tree_at(lambda s: s.states, sol, states)
     dt, t0 = sol.dt, sol.t0
+    first = [int(x) for x in (bad, unconv, coarse) if int(x) >= 0]
+    if int(coarse) >= 0 and int(coarse) == min(first):
+        k = int(coarse)
+        raise SimulationError(
+            f"mesh too coarse at step {k} (t = {t0 + k * dt:.6g} s): two neighbouring sections turned "
+            "by more than 0.9·π relative to each other, where the discrete curvature log(R_jᵀR_{j+1}) "
+            "is about to wrap. Remedy: increase n_elements (or reduce the load); throw=False returns "
+            "the partial Solution."
+        )
     if int(unconv) >= 0 and (int(bad) < 0 or int(unconv) <= int(bad)):
         k = int(unconv)
         raise SimulationError(

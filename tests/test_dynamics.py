@@ -294,3 +294,14 @@ def test_moving_base_follows_prescribed_motion():
     np.testing.assert_allclose(sol.states.R[-1, 0], motion(0.05)[1], atol=1e-14)
     np.testing.assert_allclose(sol.states.v[-1, 0, 2], 0.002 * 30 * np.cos(1.5), rtol=1e-10)
     np.testing.assert_allclose(sol.states.omega[-1, 0], [0, 0, 0.1], atol=1e-12)
+
+
+def test_mesh_too_coarse_is_reported():
+    # a full roll-up (M = 2πEI/ℓ) on two elements needs relative rotations of π between neighbours
+    rod = soft_rod(2)
+    EI, L = float(rod.K[0, 1]), float(rod.length)
+    scene = jb.Scene(rod, loads=(jb.EndMoment(jnp.array([0.0, -2 * np.pi * EI / L, 0.0])),), drag=jb.Drag(c=0.05))
+    with pytest.raises(jb.SimulationError, match="mesh too coarse at step"):
+        jb.simulate(scene, jb.ExplicitLGVI(dt=2e-5), t1=0.2)
+    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=2e-5), t1=0.2, throw=False)
+    assert int(sol.coarse_step) > 0
