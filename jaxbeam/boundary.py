@@ -55,6 +55,7 @@ class Free(AbstractBoundary):
     fixes_rotation: ClassVar[bool] = False
 
     def pose(self, t, phi0, R0):
+        """Unconstrained: the given pose, at rest (not used to overwrite the node)."""
         return phi0, R0, jnp.zeros_like(phi0), jnp.zeros_like(phi0)
 
 
@@ -66,6 +67,7 @@ class Pinned(AbstractBoundary):
     position: jax.Array | None = None
 
     def pose(self, t, phi0, R0):
+        """Held position (given or initial), zero velocity; the rotation is not prescribed."""
         p = phi0 if self.position is None else jnp.asarray(self.position, phi0.dtype)
         return p, R0, jnp.zeros_like(phi0), jnp.zeros_like(phi0)
 
@@ -88,6 +90,7 @@ class Clamped(AbstractBoundary):
             check_finite("Clamped.position", self.position)
 
     def pose(self, t, phi0, R0):
+        """Held or prescribed pose and its velocities at time ``t``."""
         if self.motion is None:
             p = phi0 if self.position is None else jnp.asarray(self.position, phi0.dtype)
             R = R0 if self.rotation is None else jnp.asarray(self.rotation, R0.dtype)

@@ -78,6 +78,7 @@ class CircularSection(eqx.Module):
         check_positive("radius", self.radius)
 
     def properties(self):
+        """``(A, I_y, I_z, J_t)``: area, second moments about y and z, torsion constant."""
         r = jnp.asarray(self.radius)
         A = jnp.pi * r**2
         I = jnp.pi * r**4 / 4
@@ -98,6 +99,7 @@ class TubeSection(eqx.Module):
             raise ValueError(f"inner_radius ({b}) must be smaller than outer_radius ({a})")
 
     def properties(self):
+        """``(A, I_y, I_z, J_t)``: area, second moments about y and z, torsion constant."""
         ro, ri = jnp.asarray(self.outer_radius), jnp.asarray(self.inner_radius)
         A = jnp.pi * (ro**2 - ri**2)
         I = jnp.pi * (ro**4 - ri**4) / 4
@@ -118,6 +120,7 @@ class RectangularSection(eqx.Module):
         check_positive("height", self.height)
 
     def properties(self):
+        """``(A, I_y, I_z, J_t)``: area, second moments about y and z, torsion constant."""
         w, t = jnp.asarray(self.width), jnp.asarray(self.height)
         A = w * t
         I_y = w * t**3 / 12  # bending about material y (deflection along z)

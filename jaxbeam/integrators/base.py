@@ -32,6 +32,7 @@ class StepStats(eqx.Module):
 
     @staticmethod
     def ok(dtype):
+        """A converged, zero-iteration report (the neutral element of the aggregation)."""
         return StepStats(jnp.asarray(0, jnp.int32), jnp.asarray(0, dtype), jnp.asarray(True))
 
 

@@ -1,0 +1,9 @@
+site_name: jaxbeam
+site_description: Differentiable geometrically exact 3D beams (Cosserat rods) in JAX
+docs_dir: docs
+nav:
+  - Home: index.md
+  - Theory: theory.md
+  - Scene files: scene_files.md
+  - Tutorials:
+      - P1 and P2 cantilevers: tutorials/cantilever.md
