@@ -105,6 +105,73 @@ def stiff_wire(n, dtype, quick):
     return float(jnp.linalg.norm(tips[0] - tips[1])) / L
 
 
+def heavy_elastica_reference(L, EA, kGA, EI, q, n=800, steps=15):
+    """Planar extensible, shearable heavy cantilever (Reissner), independent of jaxbeam.
+
+    With the spatial internal force known in closed form, N(s) = (0, −q(ℓ−s)), the section angle
+    a(s) solves the BVP EI a'' = −d(a, s) × N(s), a(0) = 0, a'(ℓ) = 0, with the centreline tangent
+    d = R(a)(e₁ + C⁻¹R(a)ᵀN). Second-order finite differences on n intervals, Newton with a
+    numerically exact Jacobian, continuation in q (shooting from the clamp is hopeless here: the
+    hanging state amplifies errors like exp(ℓ√(T/EI)) ≈ e³⁰). Returns the tip (x, z)."""
+    s = np.linspace(0.0, L, n + 1)
+    h = L / n
+    Cinv = np.array([1.0 / EA, 1.0 / kGA])
+
+    def tangent(a, qq):
+        Nz = -qq * (L - s)
+        c, sn = np.cos(a), np.sin(a)
+        nm = np.stack([sn * Nz, c * Nz])  # Rᵀ N for N = (0, Nz)
+        e = np.stack([1.0 + Cinv[0] * nm[0], Cinv[1] * nm[1]])
+        return np.stack([c * e[0] - sn * e[1], sn * e[0] + c * e[1]]), Nz
+
+    def residual(a, qq):
+        d, Nz = tangent(a, qq)
+        src = -(d[0] * Nz)  # −(d × N), N = (0, Nz)
+        r = np.empty(n + 1)
+        r[0] = a[0]
+        r[1:-1] = EI * (a[2:] - 2 * a[1:-1] + a[:-2]) / h**2 - src[1:-1]
+        r[-1] = EI * 2 * (a[-2] - a[-1]) / h**2 - src[-1]  # ghost node: a'(ℓ) = 0
+        return r
+
+    a = np.zeros(n + 1)
+    for qq in q * np.linspace(0, 1, steps + 1)[1:]:
+        for _ in range(30):
+            r = residual(a, qq)
+            eps = 1e-7
+            # the Jacobian is tridiagonal: three coloured finite-difference columns give it exactly
+            Jt = np.zeros((3, n + 1))
+            for c in range(3):
+                da = np.zeros(n + 1)
+                da[c::3] = eps
+                col = (residual(a + da, qq) - residual(a - da, qq)) / (2 * eps)
+                Jt[c] = col
+            J = np.zeros((n + 1, n + 1))
+            cols = np.arange(n + 1)
+            for off in (-1, 0, 1):
+                rows = cols + off
+                ok = (rows >= 0) & (rows <= n)
+                J[rows[ok], cols[ok]] = Jt[cols[ok] % 3, rows[ok]]
+            da = np.linalg.solve(J, -r)
+            a = a + da
+            if np.max(np.abs(da)) < 1e-13:
+                break
+    d, _ = tangent(a, q)
+    trap = lambda y: float(np.sum(0.5 * (y[1:] + y[:-1])) * h)
+    return np.array([trap(d[0]), trap(d[1])])
+
+
+def soft_hanging(n, dtype, quick):
+    """P1-sized rod with E = 10 kPa hanging under its own weight (≈10 % stretch at the clamp):
+    static tip against the extensible heavy elastica (error / ℓ)."""
+    rod = soft_rod(n, dtype, E=1e4)
+    scene = jb.Scene(rod, gravity=jnp.asarray([0.0, 0.0, -9.81], dtype))
+    res = jb.solve_static(scene)
+    EA, kGA, EI, q = (float(rod.C[0, 0]), float(rod.C[0, 2]), float(rod.K[0, 1]), float(rod.rhoA[0]) * 9.81)
+    ref = heavy_elastica_reference(float(rod.length), EA, kGA, EI, q)
+    tip = np.asarray(res.tip, float)
+    return float(np.hypot(tip[0] - ref[0], tip[2] - ref[1])) / float(rod.length)
+
+
 CASES = [
     ("rollup_2_turns_static", "3D Cosserat", "solve_static", lambda d, q: rollup(40, d, False, q), (1e-2, 1e-2)),
     ("rollup_2_turns_dynamic", "3D Cosserat", "ExplicitLGVI+drag", lambda d, q: rollup(40, d, True, q), (2e-2, 2e-2)),
@@ -112,6 +179,7 @@ CASES = [
     ("undamped_long_run", "3D Cosserat", "ExplicitLGVI", lambda d, q: long_run(8, d, q), (1e-3, 1e-2)),
     ("N_1000", "3D Cosserat", "ExplicitLGVI", lambda d, q: many_elements(1000, d, q), (1e-3, 1e-2)),
     ("stiff_wire_EAl2_EI_1.6e8", "3D Cosserat", "GeneralizedAlpha", lambda d, q: stiff_wire(20, d, q), (1e-2, 1e-2)),
+    ("soft_rod_E10kPa_static", "3D Cosserat", "solve_static", lambda d, q: soft_hanging(20, d, q), (5e-3, 5e-3)),
     ("mesh_too_coarse", "3D Cosserat", "ExplicitLGVI", lambda d, q: coarse(2, d, q), "mesh too coarse"),
 ]
 
