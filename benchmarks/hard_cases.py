@@ -166,8 +166,9 @@ def soft_hanging(n, dtype, quick):
     rod = soft_rod(n, dtype, E=1e4)
     scene = jb.Scene(rod, gravity=jnp.asarray([0.0, 0.0, -9.81], dtype))
     res = jb.solve_static(scene)
-    EA, kGA, EI, q = (float(rod.C[0, 0]), float(rod.C[0, 2]), float(rod.K[0, 1]), float(rod.rhoA[0]) * 9.81)
-    ref = heavy_elastica_reference(float(rod.length), EA, kGA, EI, q)
+    r64 = soft_rod(n, jnp.float64, E=1e4)  # the reference always uses float64 parameters
+    EA, kGA, EI, q = (float(r64.C[0, 0]), float(r64.C[0, 2]), float(r64.K[0, 1]), float(r64.rhoA[0]) * 9.81)
+    ref = heavy_elastica_reference(float(r64.length), EA, kGA, EI, q)
     tip = np.asarray(res.tip, float)
     return float(np.hypot(tip[0] - ref[0], tip[2] - ref[1])) / float(rod.length)
 
