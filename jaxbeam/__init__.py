@@ -71,5 +71,6 @@ from .statics import (
 )
 from .scenefile import SceneFileError as SceneFileError, SceneSpec as SceneSpec, load_scene as load_scene, save_scene as save_scene
 from .results import load_results as load_results, run_to_file as run_to_file
+from .planar import PlanarLGVI as PlanarLGVI, check_planar as check_planar
 
 __version__ = "0.1.0"
