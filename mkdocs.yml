@@ -7,3 +7,8 @@ nav:
   - Scene files: scene_files.md
   - Tutorials:
       - P1 and P2 cantilevers: tutorials/cantilever.md
+      - Steering by a uniform field: tutorials/design_steering.md
+      - Moving magnet path: tutorials/design_magnet_path.md
+      - Stiffness profile: tutorials/design_stiffness.md
+      - Magnetisation profile: tutorials/design_magnetisation.md
+      - Material identification: tutorials/identify_material.md
