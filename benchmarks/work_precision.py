@@ -86,9 +86,9 @@ def grid(quick):
             "P1": dict(save_dt=0.1, n_saves=5, Ns=[10, 20], ref_N=20, ref_dt=1.25e-4,
                        genalpha=[4e-3, 2e-3, 1e-3, 5e-4], midpoint=[1e-3, 5e-4]),
             "P2": dict(save_dt=0.1, n_saves=5, Ns=[10, 20], ref_N=20, ref_dt=1.25e-4,
-                       genalpha=[2e-3, 1e-3, 5e-4], midpoint=[5e-4]),
+                       genalpha=[5e-3, 2e-3, 1e-3, 5e-4], midpoint=[5e-4]),
             "G1": dict(save_dt=0.2, n_saves=5, Ns=[10], ref_N=10, ref_dt=1.25e-3,
-                       genalpha=[0.04, 0.02, 0.01], midpoint=[]),
+                       genalpha=[0.05, 0.02, 0.01], midpoint=[]),
         }
     return {
         "P1": dict(save_dt=0.1, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=6.25e-5,

@@ -103,18 +103,30 @@ def test_genalpha_spectral_radius_of_stiff_modes():
         assert abs(radius - rho) < 0.02, (radius, rho)
 
 
-def test_genalpha_rho1_energy_error_second_order():
+def _rho1_energy_errors(init):
     scene = _p1_small()
     T = 0.01
     errs = []
     for dt in [1e-4, 5e-5, 2.5e-5]:
-        _, err, ok = _run(scene, GeneralizedAlpha(jnp.asarray(dt), rho_inf=jnp.asarray(1.0)), jnp.asarray(int(round(T / dt))))
+        integ = GeneralizedAlpha(jnp.asarray(dt), rho_inf=jnp.asarray(1.0), initial_acceleration=init)
+        _, err, ok = _run(scene, integ, jnp.asarray(int(round(T / dt))))
         assert bool(ok)
         errs.append(float(err))
+    return scene, np.array(errs)
+
+
+def test_genalpha_rho1_energy_error_second_order():
+    # consistent start a₀ = V̇₀: the energy error is second order
+    scene, errs = _rho1_energy_errors("consistent")
     scale = float(jnp.sum(scene.rod.node_mass())) * 9.81 * 0.05
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    orders = np.log2(errs[:-1] / errs[1:])
     assert errs[-1] / scale < 1e-3
     assert np.all(np.abs(orders - 2) < 0.25), (errs, orders)
+    # filtered start (default): a₀ differs from V̇₀ by O(h²ω²), the energy error stays tiny
+    # (measured 1.5e-13 … 3e-15 J ≈ 1e-9 … 2e-11 of m g ℓ) and converges at order ≈ 2.7–3
+    _, errs_f = _rho1_energy_errors("filtered")
+    assert errs_f[0] / scale < 1e-6, errs_f
+    assert np.all(np.log2(errs_f[:-1] / errs_f[1:]) > 1.75), errs_f
 
 
 def test_genalpha_parameters():
@@ -132,3 +144,20 @@ def test_impossible_step_raises_nonconvergence():
         jb.simulate(scene, cls(1e-2, max_iter=1), t1=0.02)
     sol = jb.simulate(scene, cls(1e-2, max_iter=1), t1=0.02, throw=False)
     assert int(sol.unconverged_step) == 1 and not bool(sol.converged[-1])
+
+
+def test_genalpha_large_steps_on_stiff_guidewire():
+    """G1-like nitinol wire (N = 6): generalized-α at a step set by the bending physics, ≥ 1000×
+    the explicit stability limit, converges every step and its tip at t_end agrees with a
+    fine-step generalized-α reference."""
+    scene, _ = jb.case_scene("G1", 6)
+    T, dt, dt_ref = 0.5, 0.01, 0.00125
+    lim = float(jb.explicit_stability_limit(scene).dt_max)
+    assert dt >= 1000 * lim, (dt, lim)
+    sol = jb.simulate(scene, GeneralizedAlpha(dt, rho_inf=0.8), t1=T, save_every=1)  # raises if a step fails
+    assert bool(jnp.all(sol.converged))
+    ref = jb.simulate(scene, GeneralizedAlpha(dt_ref, rho_inf=0.8), t1=T)
+    err = float(jnp.linalg.norm(sol.tip[-1] - ref.tip[-1])) / 0.2
+    print("G1 N=6 tip error at 0.5 s:", err, "explicit limit", lim, "max iterations", int(jnp.max(sol.iterations)))
+    assert err < 5e-3, err  # measured 1.1e-3 ℓ (dt = 9.4e4 × the explicit limit)
+    assert float(jnp.min(sol.tip[:, 2])) < -0.01  # it did bend under gravity

@@ -109,3 +109,136 @@ def roundoff_scale(rod, bh2):
     h2 = rod.h[:, None] ** 2
     w2 = jnp.maximum(jnp.max(rod.C / (rod.rhoA[:, None] * h2)), jnp.max(rod.K / (rod.rhoJ * h2)))
     return 1.0 + bh2 * jax.lax.stop_gradient(w2)
+
+
+def node_stiffness(rod):
+    """Per-node scalar stiffness estimates ``(k_t, k_r)`` (N+1,) of the diagonal of the tangent
+    stiffness: translation Σ max(C)/h over the adjacent elements, rotation
+    Σ (max(K)/h + max(C_shear)·h/4) (bending/torsion plus the rotary shear coupling)."""
+    h = rod.h
+    kt_e = jnp.max(rod.C, -1) / h
+    kr_e = jnp.max(rod.K, -1) / h + jnp.max(rod.C[:, 1:], -1) * h / 4
+    z = jnp.zeros((1,), h.dtype)
+    lump = lambda x: jnp.concatenate([x, z]) + jnp.concatenate([z, x])
+    return jax.lax.stop_gradient(lump(kt_e)), jax.lax.stop_gradient(lump(kr_e))
+
+
+# ---------------------------------------------------------------------------------------------
+# Newton on the step increment with an increment-based stopping test and a natural-monotonicity
+# line search (Deuflhard); derivatives by the implicit function theorem.
+# ---------------------------------------------------------------------------------------------
+
+from functools import partial as _partial
+
+import numpy as _np
+
+from ..blocktri import _factor, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
+from ..newton import NewtonStats
+
+
+def wrap_rotations(dq):
+    """Map each rotation increment (columns 3:6) to the equivalent rotation vector of norm ≤ π
+    (same rotation; the branch with the smaller angular velocity)."""
+    th = dq[:, 3:]
+    n = jnp.linalg.norm(th, axis=-1, keepdims=True)
+    k = jnp.floor((n + jnp.pi) / (2 * jnp.pi))
+    scale = jnp.where(k > 0, 1.0 - 2 * jnp.pi * k / jnp.where(n > 0, n, 1.0), 1.0)
+    return jnp.concatenate([dq[:, :3], th * scale], -1)
+
+
+def _wnorm_max(x, w):
+    return jnp.max(jnp.abs(x * w))
+
+
+def _increment_loop(residual, x0, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step):
+    dtype = x0.dtype
+    tiny = jnp.finfo(dtype).tiny
+
+    def cond(c):
+        x, k, dn, done, lin = c
+        return (~done) & (k < max_iter) & lin
+
+    def body(c):
+        x, k, _, _, lin = c
+        J = assemble_block_tridiagonal(lambda d: residual(d, args), x)
+        r = residual(x, args)
+        f, ok = _factor(J, lin_rtol)
+        dx = _substitute(f, -r)
+        ok = ok & jnp.all(jnp.isfinite(dx))
+        dx = jnp.where(ok, dx, 0.0)
+        dn = _wnorm_max(dx, w)
+        tol = atol + rtol * _wnorm_max(x + dx, w)
+        quad = dn <= tol
+        n2 = jnp.sqrt(jnp.sum((dx * w) ** 2)) if natural else jnp.sqrt(jnp.sum(r * r))
+
+        # backtracking, a = 1, ½, ¼, …: residual 2-norm decrease ‖r(x + a·dx)‖₂ < ‖r(x)‖₂, or
+        # (natural) Deuflhard's test ‖J⁻¹r(x + a·dx)‖₂ ≤ (1 − a/4)‖dx‖₂
+        def ls_cond(s):
+            a, acc, i = s
+            return (~acc) & (i < ls_steps)
+
+        def ls_body(s):
+            a, acc, i = s
+            a = jnp.where(i == 0, a, 0.5 * a)
+            rb = residual(x + a * dx, args)
+            if natural:
+                db = _substitute(f, -rb)
+                nb = jnp.sqrt(jnp.sum((db * w) ** 2))
+                acc = jnp.isfinite(nb) & (nb <= (1.0 - 0.25 * a) * n2)
+            else:
+                nb = jnp.sqrt(jnp.sum(rb * rb))
+                acc = jnp.isfinite(nb) & (nb < n2)
+            return a, acc, i + 1
+
+        one = jnp.ones((), dtype)
+        if ls_steps > 0:
+            a, _, _ = jax.lax.cond(
+                quad, lambda: (one, jnp.asarray(True), 0), lambda: jax.lax.while_loop(ls_cond, ls_body, (one, jnp.asarray(False), 0))
+            )
+        else:
+            a = one
+        a = jnp.minimum(a, max_step / jnp.maximum(dn, tiny))  # trust region on max|w·δx|
+        x = x + a * dx
+        return x, k + 1, dn, quad, lin & ok
+
+    init = (x0, jnp.asarray(0), jnp.asarray(jnp.inf, dtype), jnp.asarray(False), jnp.asarray(True))
+    x, k, dn, done, lin = jax.lax.while_loop(cond, body, init)
+    conv = done & lin & jnp.all(jnp.isfinite(x))
+    rel = dn / jnp.maximum(_wnorm_max(x, w), tiny)
+    return x, NewtonStats(k, jnp.where(jnp.isfinite(dn), dn, jnp.inf), conv, lin), rel
+
+
+@_partial(jax.custom_jvp, nondiff_argnums=(0, 4, 5, 6, 7, 8, 9, 10))
+def _increment_solve(residual, x0, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step):
+    x, st, _ = _increment_loop(residual, x0, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step)
+    return x, st
+
+
+@_increment_solve.defjvp
+def _increment_solve_jvp(residual, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, primals, tangents):
+    x0, args, w = primals
+    _, dargs, _ = tangents
+    x, st = _increment_solve(residual, x0, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step)
+    J = assemble_block_tridiagonal(lambda d: residual(d, args), x)
+    _, dr = jax.jvp(lambda a: residual(x, a), (args,), (dargs,))
+    dx, _ = block_tridiagonal_solve(J, -dr, rtol=lin_rtol)
+    zero_st = jax.tree.map(lambda v: jnp.zeros_like(v) if jnp.issubdtype(v.dtype, jnp.inexact)
+                           else _np.zeros(v.shape, jax.dtypes.float0), st)
+    return (x, st), (dx, zero_st)
+
+
+def newton_increment(residual, x0, args, weights, *, rtol=1e-10, atol=1e-12, max_iter=25, ls_steps=8, lin_rtol=0.0, natural=False, max_step=float("inf")):
+    """Newton's method for ``residual(x, args) = 0`` (x (n, b), nearest-neighbour coupled) that
+    stops on the size of the Newton correction, not of the residual:
+
+        max|w·δx| ≤ atol + rtol·max|w·x|   (w = ``weights``, broadcast to x: e.g. 1/ℓ, 1)
+
+    and then accepts ``x + δx`` (whose error is O(|δx|²)). The residual can be scaled in any way
+    (the Newton steps are invariant under row scaling; a residual norm is not a usable test for
+    stiff rods, where the round-off floor of the stiff rows lies far above any accuracy the soft
+    modes need). Damping: backtracking on the 2-norm of the (row-scaled) residual, or with
+    ``natural=True`` Deuflhard's natural-monotonicity test on the simplified Newton correction. Returns ``(x, NewtonStats)`` with
+    ``residual`` = last correction max|w·δx|. Differentiable in ``args`` (IFT)."""
+    w = jnp.broadcast_to(jnp.asarray(weights, x0.dtype), x0.shape)
+    return _increment_solve(residual, x0, args, jax.lax.stop_gradient(w), float(rtol), float(atol), int(max_iter),
+                            int(ls_steps), float(lin_rtol), bool(natural), float(max_step))

@@ -12,10 +12,17 @@ accelerations ``V̇`` and the algorithmic accelerations ``a``:
 with α_m = (2ρ∞−1)/(ρ∞+1), α_f = ρ∞/(ρ∞+1), γ = ½ + α_f − α_m, β = ¼(γ + ½)²: second order,
 unconditionally stable on linear problems, spectral radius ρ∞ at h·ω → ∞ (ρ∞ = 1: no numerical
 damping, the trapezoidal rule). The unknown of the Newton solve is the increment Δq (N+1, 6); the
-residual is the equation of motion scaled by β h²/(m ℓ) (translation) and β h²/J (rotation), so
-it is dimensionless and its Jacobian ≈ identity + (β h² ω²)·stiffness; it is further divided by
-``1 + β h² ω_e²`` (ω_e² = stiffest element stiffness over its inertia), the factor by which
-round-off in the elastic forces grows, so ``atol`` is a tolerance above the round-off floor. Forces: the potential
+residual is the equation of motion divided per node by the diagonal of the iteration matrix
+M(1−α_m)/((1−α_f)βh²) + K_t (so its Jacobian has an O(1) diagonal at any h). Newton stops on the
+size of the Newton *correction* (translations in ℓ, rotations in rad: ``max|δ| ≤ atol + rtol·max|Δq|``),
+not on a residual norm: on stiff rods (G1) the round-off floor of the stiff axial/shear/rotary rows
+lies above any residual tolerance that would make the soft bending modes accurate, which is why the
+earlier residual test stalled at large Δt. Full Newton steps capped at ``max_step`` (a trust
+region on max|δ|; both residual and natural-monotonicity line searches were measured to stall
+at large steps, ``ls_steps > 0`` enables them); predictor a_{n+1} = a_n, and if Newton fails from
+it (e.g. after a step load, when a_n holds huge stiff-mode transients), a retry from constant
+velocity. A solution with a rotation increment |Δθ| ≥ π (an alias on another branch of exp) counts
+as unconverged. Forces: the potential
 (elastic, gravity, field), the loads, Kelvin–Voigt damping from the exact strain rates of V and
 drag, all at t_{n+1}. Constrained nodes: their rows are ``r = delta`` about the prescribed
 increment (moving bases included); their v, ω are then set by ``scene.apply_boundary``.
@@ -27,8 +34,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ..blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
 from ..energy import applied_forces
-from ..newton import newton_block
 from ..scene import RodState
 from . import _common as C
 from .base import AbstractIntegrator, StepStats
@@ -54,11 +61,22 @@ def _kinematics(dq, V_n, a_n, vd_n, h, am, af, g, b):
     return a1, V1, vd1
 
 
-def _residual(delta, base, args):
-    scene, st, a_n, vd_n, t1, h, coef = args
+def _row_scale(rod, h, am, af, b):
+    """Per-node scale of the force rows: the diagonal of the iteration matrix
+    M·(1−α_m)/((1−α_f)βh²) + K_t (scalar estimate per node and block), so that the scaled
+    Jacobian has an O(1) diagonal whatever h (mass-dominated at small h, stiffness at large h)."""
+    cm = (1 - am) / ((1 - af) * b * h * h)
+    kt, kr = C.node_stiffness(rod)
+    st = cm * rod.node_mass() + kt
+    sr = cm * jnp.max(rod.node_inertia(), -1) + kr
+    return jnp.concatenate([jnp.broadcast_to((st * rod.length)[:, None], (st.shape[0], 3)),
+                            jnp.broadcast_to(sr[:, None], (sr.shape[0], 3))], -1)
+
+
+def _residual(dq, args):
+    scene, st, a_n, vd_n, t1, h, coef, target = args
     am, af, g, b = coef
     rod = scene.rod
-    dq = base + delta
     phi1, R1 = C.configuration(st, dq)
     V_n = jnp.concatenate([st.v, st.omega], -1)
     _, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g, b)
@@ -67,19 +85,45 @@ def _residual(delta, base, args):
     fd, td = C.rayleigh_forces(scene, phi1, R1, v1, w1)
     m = rod.node_mass()[:, None]
     J = rod.node_inertia()
-    ell = rod.length
-    rt = (m * vd1[:, :3] - f - fd) * (b * h * h / (m * ell))
-    rr = (J * vd1[:, 3:] + jnp.cross(w1, J * w1) - tau - td) * (b * h * h / J)
-    r = jnp.concatenate([rt, rr], -1) / C.roundoff_scale(rod, b * h * h)
-    return jnp.where(C.free_mask6(scene), r, delta)
+    rt = m * vd1[:, :3] - f - fd
+    rr = J * vd1[:, 3:] + jnp.cross(w1, J * w1) - tau - td
+    r = jnp.concatenate([rt, rr], -1) / _row_scale(rod, h, am, af, b)
+    return jnp.where(C.free_mask6(scene), r, (dq - target) * _weights(rod))
+
+
+def _weights(rod):
+    """Units of the increment test: translations in rod lengths, rotations in radians."""
+    return jnp.concatenate([jnp.full((3,), 1.0 / rod.length), jnp.ones((3,), rod.h.dtype)])
+
+
+def _filtered_acceleration(scene, state, t, h, rho_inf):
+    """Initial acceleration with the unresolved stiff modes filtered out:
+    a₀ = (I + βh²M⁻¹K_t)⁻¹ V̇₀ (one block-tridiagonal solve). Modes with hω ≪ 1 keep a₀ ≈ V̇₀
+    (error O(h²ω²)); stiff axial/shear/rotary modes get a₀ ≈ F/(βh²K) instead of F/M."""
+    b = genalpha_parameters(rho_inf)[3]
+    bh2 = b * h * h
+
+    def fn(y):
+        phi, R = C.configuration(state, bh2 * y)
+        return y - C.accelerations(scene, phi, R, state.v, state.omega, t)
+
+    z = jnp.zeros_like(state.phi, shape=(state.phi.shape[0], 6))
+    J = assemble_block_tridiagonal(fn, z)
+    y, _ = block_tridiagonal_solve(J, -fn(z), rtol=0.0)
+    return y
 
 
 class GeneralizedAlpha(AbstractIntegrator):
     """Lie-group generalized-α with time step ``dt`` and spectral radius ``rho_inf`` ∈ [0, 1].
 
-    Newton (block-tridiagonal Jacobian by coloured JVPs, O(N) block LU, backtracking line search)
-    stops at ``max|r| ≤ max(rtol·max|r₀|, atol)`` on the dimensionless residual (increments in
-    units of the rod length and radians) or after ``max_iter`` iterations; an unconverged step is
+    Newton (block-tridiagonal Jacobian by coloured JVPs, O(N) block LU) stops when the last
+    correction satisfies ``max|δ| ≤ atol + rtol·max|Δq|`` (units ℓ and rad), or after ``max_iter``
+    iterations (per predictor; ``iterations`` counts both tries); ``StepStats.residual`` is the last
+    correction max|δ|. ``max_step`` caps each correction; ``ls_steps``/``line_search``
+    ("natural" | "residual") enable backtracking. ``initial_acceleration``: "filtered" (default,
+    a₀ = (I + βh²M⁻¹K)⁻¹V̇₀: the resolved modes keep their consistent acceleration, the unresolved
+    stiff ones do not get a step-load kick h·V̇₀ that would throw the next rotations out of Newton's
+    basin), "consistent" (a₀ = V̇₀) or "zero". An unconverged step is
     reported in :class:`StepStats` and :func:`jaxbeam.simulate` raises ``SimulationError`` naming
     the step and time (``throw=False`` returns the flagged Solution instead)."""
 
@@ -88,11 +132,17 @@ class GeneralizedAlpha(AbstractIntegrator):
     rtol: float = 1e-10
     atol: float = 1e-12
     max_iter: int = 25
-    ls_steps: int = 8
+    ls_steps: int = 0
+    lin_rtol: float = 0.0
+    line_search: str = "natural"
+    max_step: float = 0.3
+    initial_acceleration: str = "filtered"
 
     def check(self, scene, state):
         if not self.dt > 0:
             raise ValueError(f"dt must be positive; got {self.dt}")
+        if self.initial_acceleration not in ("filtered", "consistent", "zero"):
+            raise ValueError(f"initial_acceleration must be 'filtered', 'consistent' or 'zero'; got {self.initial_acceleration!r}")
         if not 0.0 <= float(self.rho_inf) <= 1.0:
             raise ValueError(f"rho_inf (spectral radius at infinite frequency) must lie in [0, 1]; got {self.rho_inf}")
         if int(self.max_iter) < 1:
@@ -100,6 +150,10 @@ class GeneralizedAlpha(AbstractIntegrator):
 
     def init(self, scene, state, t):
         vd0 = C.accelerations(scene, state.phi, state.R, state.v, state.omega, t)
+        if self.initial_acceleration == "zero":
+            vd0 = jnp.zeros_like(vd0)
+        elif self.initial_acceleration == "filtered":
+            vd0 = _filtered_acceleration(scene, state, t, jnp.asarray(self.dt, vd0.dtype), self.rho_inf)
         return vd0, vd0  # (a_0, V̇_0)
 
     def step(self, scene, state, aux, t, reference):
@@ -110,13 +164,28 @@ class GeneralizedAlpha(AbstractIntegrator):
         a_n, vd_n = aux
         t1 = t + h
         V_n = jnp.concatenate([state.v, state.omega], -1)
-        guess = h * V_n + h * h * 0.5 * a_n  # predictor a_{n+1} = a_n
-        guess = C.prescribe_increment(scene, state, guess, t1, reference)
-        args = (scene, state, a_n, vd_n, t1, h, coef)
-        dq, ns = newton_block(
-            _residual, C.retract_linear, guess, args, jnp.zeros_like(guess),
-            rtol=self.rtol, atol=self.atol, max_iter=self.max_iter, ls_steps=self.ls_steps,
-        )
+        # predictor a_{n+1} = a_n; if Newton fails from it, retry from constant velocity
+        def solve(gs, a_, vd_):
+            gs = C.prescribe_increment(scene, state, gs, t1, reference)
+            args = (scene, state, a_, vd_, t1, h, coef, gs)
+            dq, ns = C.newton_increment(
+                _residual, gs, args, _weights(scene.rod), rtol=self.rtol, atol=self.atol,
+                max_iter=self.max_iter, ls_steps=self.ls_steps, lin_rtol=self.lin_rtol,
+                natural=self.line_search == "natural", max_step=self.max_step,
+            )
+            # converged on the principal branch (|Δθ| < π: exp is one-to-one there)
+            ok = ns.converged & (jnp.max(jnp.linalg.norm(dq[:, 3:], axis=-1)) < jnp.pi)
+            return dq, eqx.tree_at(lambda s: s.converged, ns, ok), a_, vd_
+
+        def retry(prev, make):
+            dq, ns, a_, vd_ = prev
+            nxt = jax.lax.cond(ns.converged, lambda: prev, make)
+            return nxt[0], eqx.tree_at(lambda s: s.iterations, nxt[1], nxt[1].iterations + jnp.where(
+                ns.converged, 0, ns.iterations)), nxt[2], nxt[3]
+
+        res = solve(h * V_n + h * h * 0.5 * a_n, a_n, vd_n)
+        res = retry(res, lambda: solve(h * V_n, a_n, vd_n))
+        dq, ns, a_n, vd_n = res
         a1, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g, b)
         phi1, R1 = C.configuration(state, dq)
         new = scene.apply_boundary(RodState(phi1, R1, V1[:, :3], V1[:, 3:]), t1, reference)
