@@ -71,6 +71,15 @@ from .statics import (
 )
 from .scenefile import SceneFileError as SceneFileError, SceneSpec as SceneSpec, load_scene as load_scene, save_scene as save_scene
 from .results import load_results as load_results, run_to_file as run_to_file
+from . import sharding as sharding
+from .sharding import (
+    batch_simulate as batch_simulate,
+    batch_static as batch_static,
+    batch_value_and_grad as batch_value_and_grad,
+    init_distributed as init_distributed,
+    sharded_map as sharded_map,
+    sharded_vmap as sharded_vmap,
+)
 from .planar import PlanarLGVI as PlanarLGVI, check_planar as check_planar
 
 __version__ = "0.1.0"
