@@ -89,7 +89,9 @@ def test_base_is_valid():
     assert scene.rod.n_elements == 5 and integ.dt == 1e-5 and len(rs.save_times) == 31
 
 
-@pytest.mark.parametrize("path,value,key", BAD, ids=[f"{b[0]}={b[1]!r}"[:40] for b in BAD])
+@pytest.mark.parametrize(
+    "path,value,key", BAD, ids=[f"{i}-{b[0]}=" + ("<deleted>" if b[1] is DELETE else repr(b[1]))[:30] for i, b in enumerate(BAD)]
+)
 def test_malformed_rejected_naming_key(path, value, key):
     with pytest.raises(SceneFileError) as e:
         SceneSpec.from_dict(mutate(base(), path, value))
