@@ -1,0 +1,50 @@
+"""Gradients through rollouts of the implicit integrators (Newton solves differentiated by the
+implicit function theorem), reverse and forward mode, against central finite differences."""
+
+import zlib
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+import jaxbeam as jb
+
+STEPS, DT = 200, 1e-3
+T1 = STEPS * DT
+
+
+def build(p):
+    scene0, _ = jb.case_scene("P3", 4)
+    rod = scene0.rod
+    rod = rod.with_(K=rod.K * p["EI"][:, None])
+    field = jb.PiecewiseLinearField(jnp.linspace(0.0, T1, 3), p["field"])
+    return jb.Scene(rod, gravity=scene0.gravity, field=field, drag=jb.Drag(c=p["drag"]))
+
+
+P0 = {"EI": jnp.array([1.0, 1.2, 0.9, 1.1]), "field": jnp.array([[0.0, 0.0, 0.02], [0.01, 0.0, 0.02], [0.0, 0.005, 0.015]]),
+      "drag": jnp.asarray(0.04418)}
+
+
+@pytest.mark.parametrize("kind", ["genalpha", "midpoint"])
+def test_implicit_rollout_gradient_matches_fd(kind):
+    integ = (jb.GeneralizedAlpha(DT, rho_inf=0.8) if kind == "genalpha"
+             else jb.ImplicitMidpoint(DT, rtol=1e-13, atol=1e-15))
+
+    def loss(p):
+        sol = jb.simulate(build(p), integ, t1=T1, ts=[T1 / 2, T1], checkpoint=False)
+        return jnp.sum(sol.tip * jnp.array([0.3, -0.5, 1.0])) / 0.05
+
+    f = jax.jit(loss)
+    g = jax.jit(jax.grad(loss))(P0)
+    key = jax.random.PRNGKey(zlib.crc32(kind.encode()))
+    keys = jax.random.split(key, 3)
+    d = {k: 0.1 * jnp.abs(v) * jax.random.normal(kk, v.shape) + 1e-3 * (v == 0) * jax.random.normal(kk, v.shape)
+         for (k, v), kk in zip(P0.items(), keys)}
+    _, jv = jax.jit(lambda dd: jax.jvp(loss, (P0,), (dd,)))(d)
+    rev = sum(jnp.vdot(g[k], d[k]) for k in P0)
+    step = lambda e: jax.tree.map(lambda a, b: a + e * b, P0, d)
+    c = lambda e: (f(step(e)) - f(step(-e))) / (2 * e)
+    fd = (4 * c(5e-3) - c(1e-2)) / 3
+    assert abs(float(fd)) > 1e-6
+    assert abs(float(rev - fd)) <= 1e-6 * abs(float(fd)), (float(rev), float(fd))
+    assert abs(float(jv - fd)) <= 1e-6 * abs(float(fd)), (float(jv), float(fd))
