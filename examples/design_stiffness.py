@@ -9,7 +9,7 @@ the rod still drifts ≈ 3 mm in the last 20 ms: a quasi-static target, not an e
 static version would differentiate ``solve_static`` instead.) From a uniform initial profile the design is recovered by
 Adam on the squared tip error (in units of ℓ).
 
-    python examples/design_stiffness.py [--out out] [--iters 60] [--lr 0.3] [--n 8]
+    python examples/design_stiffness.py [--out out] [--iters 150] [--lr 0.3] [--n 8]
 """
 
 import time
@@ -47,7 +47,7 @@ def make_tip(scene0, t_save=(T1,), t1=T1, t_ramp=T_RAMP):
 
 
 def main():
-    a = parse_args(__doc__, iters=60, lr=0.3)
+    a = parse_args(__doc__, iters=150, lr=0.3)
     t_start = time.perf_counter()
     scene0 = p3(a.n)
     ell = float(scene0.rod.length)
