@@ -9,7 +9,6 @@ Writes ``benchmarks/results/explicit_core.json`` (or PATH) and prints a table.
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import jax
@@ -19,6 +18,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
+from _timing import compile_and_time  # noqa: E402
 
 
 def tip_at(n, dt, t_end):
@@ -31,21 +31,14 @@ def timed(n, dt, steps, batch=None):
     scene, _ = jb.case_scene("P1", n)
     integ = jb.ExplicitLGVI(dt=dt, check_stability=False)
     x0 = scene.initial_state()
-    run = jax.jit(lambda s: jb.simulate(s, integ, x0, t1=steps * dt, checkpoint=False, throw=False).tip)
+    run = lambda s: jb.simulate(s, integ, x0, t1=steps * dt, checkpoint=False, throw=False).tip
     if batch:
         scenes = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape) if isinstance(a, jax.Array) else a, scene)
-        run = jax.jit(jax.vmap(lambda s: jb.simulate(s, integ, x0, t1=steps * dt, checkpoint=False, throw=False).tip))
+        run = jax.vmap(run)
         arg = scenes
     else:
         arg = scene
-    t0 = time.perf_counter()
-    compiled = run.lower(arg).compile()
-    compile_s = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(arg))
-        best = min(best, time.perf_counter() - t0)
+    compile_s, best, _, _ = compile_and_time(run, arg)
     return compile_s, best
 
 

@@ -10,7 +10,6 @@ measure of what reverse mode stores."""
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import jax
@@ -20,6 +19,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
+from _timing import compile_and_time  # noqa: E402
 
 
 def make(n, integ, steps, checkpoint):
@@ -35,16 +35,9 @@ def make(n, integ, steps, checkpoint):
 
 
 def timeit(fn, arg, repeat=3):
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(arg).compile()
-    c = time.perf_counter() - t0
+    c, best, _, compiled = compile_and_time(fn, arg, repeat)
     mem = compiled.memory_analysis()
     peak = int(getattr(mem, "temp_size_in_bytes", 0)) if mem is not None else -1
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(arg))
-        best = min(best, time.perf_counter() - t0)
     return c, best, peak
 
 

@@ -6,7 +6,6 @@ the compiled rollout, compile time, and the difference of the results.
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import jax
@@ -16,19 +15,13 @@ import numpy as np  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
 from jaxbeam.planar import PlanarLGVI  # noqa: E402
+from _timing import compile_and_time  # noqa: E402
 
 
 def run(scene, integ, steps):
     x0 = scene.initial_state()
-    f = jax.jit(lambda s: jb.simulate(s, integ, x0, t1=steps * integ.dt, checkpoint=False, throw=False).tip[-1])
-    t0 = time.perf_counter()
-    c = f.lower(scene).compile()
-    comp = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        tip = jax.block_until_ready(c(scene))
-        best = min(best, time.perf_counter() - t0)
+    f = lambda s: jb.simulate(s, integ, x0, t1=steps * integ.dt, checkpoint=False, throw=False).tip[-1]
+    comp, best, tip, _ = compile_and_time(f, scene)
     return comp, best, np.asarray(tip)
 
 
