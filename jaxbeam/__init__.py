@@ -41,6 +41,7 @@ from .fields import (
 )
 from .integrators import AbstractIntegrator as AbstractIntegrator, ExplicitLGVI as ExplicitLGVI, StepStats as StepStats
 from .integrators import GeneralizedAlpha as GeneralizedAlpha, ImplicitMidpoint as ImplicitMidpoint
+from .integrators import DiffraxSolution as DiffraxSolution, simulate_diffrax as simulate_diffrax
 from .rod import (
     CircularSection as CircularSection,
     Material as Material,
@@ -51,6 +52,8 @@ from .rod import (
     seed_tensor as seed_tensor,
     standard_tensor as standard_tensor,
 )
+from . import constraints as constraints
+from .constraints import Inextensible as Inextensible
 from .scene import Drag as Drag, KelvinVoigt as KelvinVoigt, RodState as RodState, Scene as Scene
 from .simulate import SimulationError as SimulationError, Solution as Solution, simulate as simulate
 from .stability import (

@@ -42,7 +42,7 @@ def energies(scene: Scene, state: RodState, t=0.0) -> Energies:
     z = jnp.zeros((), state.phi.dtype)
     grav = z if scene.gravity is None else gravity_energy(rod, scene.gravity, state.phi)
     mag = z if scene.field is None else magnetic_energy(rod, scene.field, state.phi, state.R, t)
-    return Energies(kinetic_energy(rod, state.v, state.omega), elastic_energy(rod, state.phi, state.R), grav, mag)
+    return Energies(kinetic_energy(rod, state.v, state.omega), elastic_energy(rod, state.phi, state.R, stretch=scene.constraint is None), grav, mag)
 
 
 def field_power(scene: Scene, state: RodState, t):

@@ -9,6 +9,8 @@ seed's (2.43)/(3.1) print the couple with the opposite sign; its power balance (
 
 from __future__ import annotations
 
+from functools import partial
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -28,12 +30,16 @@ __all__ = [
 ]
 
 
-@jax.jit
-def elastic_energy(rod: Rod, phi, R):
-    """Σ_j h_j [½(ε−ε₀)ᵀC(ε−ε₀) + ½(κ−κ₀)ᵀK(κ−κ₀)]."""
+@partial(jax.jit, static_argnames="stretch")
+def elastic_energy(rod: Rod, phi, R, stretch=True):
+    """Σ_j h_j [½(ε−ε₀)ᵀC(ε−ε₀) + ½(κ−κ₀)ᵀK(κ−κ₀)]; ``stretch=False`` leaves out the axial and
+    shear term (the Kirchhoff rod, whose stretch and shear are constrained instead)."""
     eps, kappa = element_strains(phi, R, rod.h)
     de, dk = eps - rod.eps0, kappa - rod.kappa0
-    return 0.5 * jnp.sum(rod.h * (jnp.sum(rod.C * de * de, -1) + jnp.sum(rod.K * dk * dk, -1)))
+    e = jnp.sum(rod.K * dk * dk, -1)
+    if stretch:
+        e = e + jnp.sum(rod.C * de * de, -1)
+    return 0.5 * jnp.sum(rod.h * e)
 
 
 def gravity_energy(rod: Rod, gravity, phi):
@@ -50,7 +56,7 @@ def magnetic_energy(rod: Rod, field, phi, R, t):
 
 def potential_energy(scene, phi, R, t):
     """Elastic + gravity + magnetic potential of the scene; absent terms are not traced."""
-    V = elastic_energy(scene.rod, phi, R)
+    V = elastic_energy(scene.rod, phi, R, stretch=getattr(scene, "constraint", None) is None)
     if scene.gravity is not None:
         V = V + gravity_energy(scene.rod, scene.gravity, phi)
     if scene.field is not None:

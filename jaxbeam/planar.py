@@ -90,6 +90,9 @@ def planar_forces(scene, xz, theta, t):
 def check_planar(scene: Scene, atol=1e-12):
     """Raise ``ValueError`` naming the part of ``scene`` that is not planar in x–z (rest shape,
     rest frames, gravity, a uniform field or the magnetisation out of plane)."""
+    if scene.constraint is not None:
+        raise ValueError("the planar model does not support constraint=Inextensible(); use the 3D "
+                         "GeneralizedAlpha or ImplicitMidpoint for the Kirchhoff rod")
     rod = scene.rod
     vals = {
         "rod.rest_phi (y components)": concrete(rod.rest_phi[:, 1]),

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import check_finite, check_nonnegative, check_rotations
+from .constraints import Inextensible
 from .boundary import AbstractBoundary, AbstractLoad, Clamped, Free
 from .fields import AbstractField
 from .rod import Rod
@@ -77,7 +78,11 @@ class Drag(eqx.Module):
 
 
 class Scene(eqx.Module):
-    """Everything that defines a simulation except the integrator and the initial state."""
+    """Everything that defines a simulation except the integrator and the initial state.
+
+    ``constraint=Inextensible()`` selects the Kirchhoff (inextensible, unshearable) rod: the
+    axial/shear energy is replaced by the constraint ε = ε₀ with multipliers (see
+    :mod:`jaxbeam.constraints`); supported by the implicit integrators and statics."""
 
     rod: Rod
     left: AbstractBoundary = Clamped()
@@ -87,6 +92,7 @@ class Scene(eqx.Module):
     loads: tuple = ()
     damping: KelvinVoigt | None = None
     drag: Drag | None = None
+    constraint: Inextensible | None = None
 
     def __check_init__(self):
         if not isinstance(self.rod, Rod):
@@ -103,6 +109,11 @@ class Scene(eqx.Module):
             raise ValueError("field must be a jaxbeam field (UniformField, DipoleSource, ...)")
         if not isinstance(self.loads, tuple) or not all(isinstance(l, AbstractLoad) for l in self.loads):
             raise ValueError("loads must be a tuple of loads (EndForce, EndMoment, ...)")
+        if self.constraint is not None and not isinstance(self.constraint, Inextensible):
+            raise ValueError(f"constraint must be None or jaxbeam.Inextensible(); got {type(self.constraint).__name__}")
+        if self.constraint is not None:
+            from .constraints import offset
+            offset(self)
 
     # ------------------------------------------------------------------ helpers
     @property

@@ -58,6 +58,9 @@ class ExplicitLGVI(AbstractIntegrator):
     def check(self, scene, state):
         if not self.dt > 0:
             raise ValueError(f"dt must be positive; got {self.dt}")
+        if scene.constraint is not None:
+            raise ValueError("ExplicitLGVI does not support constraint=Inextensible() (an explicit "
+                             "step cannot enforce it); use GeneralizedAlpha or ImplicitMidpoint")
         if self.check_stability:
             est = explicit_stability_limit(scene, state)
             if self.dt > est.dt_max:

@@ -34,6 +34,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from .. import constraints as K
 from ..blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
 from ..energy import applied_forces
 from ..scene import RodState
@@ -89,6 +90,67 @@ def _residual(dq, args):
     rr = J * vd1[:, 3:] + jnp.cross(w1, J * w1) - tau - td
     r = jnp.concatenate([rt, rr], -1) / _row_scale(rod, h, am, af, b)
     return jnp.where(C.free_mask6(scene), r, (dq - target) * _weights(rod))
+
+
+def _lam_scale(rod, h, am, af, b):
+    """Multiplier unit (Arnold & Brüls' scaling of the index-3 system): λ = s·λ̃ with s the
+    iteration-matrix diagonal times ℓ, so the multiplier columns of the scaled Jacobian are O(1)."""
+    cm = (1 - am) / ((1 - af) * b * h * h)
+    return jax.lax.stop_gradient(cm * jnp.mean(rod.node_mass()) * rod.length)
+
+
+def _residual_constrained(x, args):
+    """Index-3 generalized-α with multipliers: the equations of motion at t_{n+1} with the
+    constraint force ``f_c(q_{n+1}, λ_{n+1})`` and ``g(q_{n+1}) = 0`` (rows scaled to ℓ units)."""
+    scene, st, a_n, vd_n, t1, h, coef, target = args
+    am, af, g_, b = coef
+    rod = scene.rod
+    off = K.offset(scene)
+    dq, lt = K.unpack(x, off)
+    phi1, R1 = C.configuration(st, dq)
+    V_n = jnp.concatenate([st.v, st.omega], -1)
+    _, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g_, b)
+    v1, w1 = V1[:, :3], V1[:, 3:]
+    f, tau = applied_forces(scene, phi1, R1, t1)
+    fd, td = C.rayleigh_forces(scene, phi1, R1, v1, w1)
+    fc, tc = K.constraint_forces(rod, phi1, R1, _lam_scale(rod, h, am, af, b) * lt)
+    m = rod.node_mass()[:, None]
+    J = rod.node_inertia()
+    rt = m * vd1[:, :3] - f - fd - fc
+    rr = J * vd1[:, 3:] + jnp.cross(w1, J * w1) - tau - td - tc
+    r = jnp.concatenate([rt, rr], -1) / _row_scale(rod, h, am, af, b)
+    r = jnp.where(C.free_mask6(scene), r, (dq - target[:, :6]) * _weights(rod))
+    gc = K.constraint_violation(rod, phi1, R1) * (rod.h / rod.length)[:, None]
+    return K.pack_rows(r, gc, x, off)
+
+
+def _constrained_acceleration(scene, state, t, bh2):
+    """Initial acceleration of the constrained rod from the saddle-point system
+    ``(M + bh2·K_t) a + Gᵀλ = F``, ``G a + g''(V, V) = 0`` (one block-tridiagonal solve; bh2 = 0:
+    the consistent acceleration, bh2 = βh²: stiff rotary modes filtered as in the unconstrained
+    case)."""
+    rod = scene.rod
+    off = K.offset(scene)
+    m = rod.node_mass()[:, None]
+    J = rod.node_inertia()
+    lam_s = jax.lax.stop_gradient(jnp.mean(rod.node_mass()) * rod.length)
+    curv = K.constraint_curvature(rod, state.phi, state.R, state.v, state.omega)
+    free = C.free_mask6(scene)
+
+    def fn(y):
+        a, lt = K.unpack(y, off)
+        phi, R = C.configuration(state, bh2 * a)
+        acc = C.accelerations(scene, phi, R, state.v, state.omega, t)
+        fc, tc = K.constraint_forces(rod, phi, R, lam_s * lt)
+        acc = acc + jnp.concatenate([fc / m, tc / J], -1) * free
+        r = jnp.where(free, a - acc, a)
+        _, ga = jax.jvp(lambda p, th: K.constraint_violation(rod, p, state.R @ C._vexp(th)),
+                        (state.phi, jnp.zeros_like(state.phi)), (a[:, :3], a[:, 3:]))
+        return K.pack_rows(r, (ga + curv) * rod.h[:, None], y, off)
+
+    z = jnp.zeros((state.phi.shape[0], 9), state.phi.dtype)
+    y, _ = block_tridiagonal_solve(assemble_block_tridiagonal(fn, z), -fn(z), rtol=0.0)
+    return K.unpack(y, off)[0]
 
 
 def _weights(rod):
@@ -147,8 +209,18 @@ class GeneralizedAlpha(AbstractIntegrator):
             raise ValueError(f"rho_inf (spectral radius at infinite frequency) must lie in [0, 1]; got {self.rho_inf}")
         if int(self.max_iter) < 1:
             raise ValueError(f"max_iter must be ≥ 1; got {self.max_iter}")
+        K.check_constraint(scene, state)
 
     def init(self, scene, state, t):
+        if scene.constraint is not None:
+            lam0 = jnp.zeros((scene.rod.n_elements, 3), state.phi.dtype)
+            if self.initial_acceleration == "zero":
+                vd0 = jnp.zeros((state.phi.shape[0], 6), state.phi.dtype)
+            else:
+                b = genalpha_parameters(self.rho_inf)[3]
+                bh2 = b * jnp.asarray(self.dt, state.phi.dtype) ** 2 if self.initial_acceleration == "filtered" else 0.0
+                vd0 = _constrained_acceleration(scene, state, t, bh2)
+            return vd0, vd0, lam0
         vd0 = C.accelerations(scene, state.phi, state.R, state.v, state.omega, t)
         if self.initial_acceleration == "zero":
             vd0 = jnp.zeros_like(vd0)
@@ -161,20 +233,31 @@ class GeneralizedAlpha(AbstractIntegrator):
         h = jnp.asarray(self.dt, dtype)
         coef = genalpha_parameters(self.rho_inf)
         am, af, g, b = coef
-        a_n, vd_n = aux
+        constrained = scene.constraint is not None
+        if constrained:
+            a_n, vd_n, lam_n = aux
+            off = K.offset(scene)
+        else:
+            a_n, vd_n = aux
         t1 = t + h
         V_n = jnp.concatenate([state.v, state.omega], -1)
+        w = _weights(scene.rod)
+        if constrained:
+            w = jnp.concatenate([w, jnp.ones((3,), w.dtype)])
+
         # predictor a_{n+1} = a_n; if Newton fails from it, retry from constant velocity
         def solve(gs, a_, vd_):
             gs = C.prescribe_increment(scene, state, gs, t1, reference)
+            if constrained:
+                gs = K.pack(gs, lam_n, off)
             args = (scene, state, a_, vd_, t1, h, coef, gs)
             dq, ns = C.newton_increment(
-                _residual, gs, args, _weights(scene.rod), rtol=self.rtol, atol=self.atol,
-                max_iter=self.max_iter, ls_steps=self.ls_steps, lin_rtol=self.lin_rtol,
+                _residual_constrained if constrained else _residual, gs, args, w, rtol=self.rtol,
+                atol=self.atol, max_iter=self.max_iter, ls_steps=self.ls_steps, lin_rtol=self.lin_rtol,
                 natural=self.line_search == "natural", max_step=self.max_step,
             )
             # converged on the principal branch (|Δθ| < π: exp is one-to-one there)
-            ok = ns.converged & (jnp.max(jnp.linalg.norm(dq[:, 3:], axis=-1)) < jnp.pi)
+            ok = ns.converged & (jnp.max(jnp.linalg.norm(dq[:, 3:6], axis=-1)) < jnp.pi)
             return dq, eqx.tree_at(lambda s: s.converged, ns, ok), a_, vd_
 
         def retry(prev, make):
@@ -186,8 +269,12 @@ class GeneralizedAlpha(AbstractIntegrator):
         res = solve(h * V_n + h * h * 0.5 * a_n, a_n, vd_n)
         res = retry(res, lambda: solve(h * V_n, a_n, vd_n))
         dq, ns, a_n, vd_n = res
+        if constrained:
+            dq, lam1 = K.unpack(dq, off)
         a1, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g, b)
         phi1, R1 = C.configuration(state, dq)
         new = scene.apply_boundary(RodState(phi1, R1, V1[:, :3], V1[:, 3:]), t1, reference)
         stats = StepStats(ns.iterations.astype(jnp.int32), ns.residual, ns.converged)
+        if constrained:
+            return new, (a1, vd1, lam1), stats
         return new, (a1, vd1), stats

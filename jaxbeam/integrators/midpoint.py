@@ -26,6 +26,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .. import constraints as K
 from ..energy import potential_energy
 from ..newton import newton_block
 from ..rod import element_strains
@@ -111,6 +112,33 @@ def _residual(delta, base, args):
     return jnp.where(C.free_mask6(scene), r, delta)
 
 
+def _lam_scale(rod, h):
+    """Multiplier unit: λ = s·λ̃ makes the constraint impulse (h/2)λ an O(1) scaled residual."""
+    m = jax.lax.stop_gradient(jnp.mean(rod.node_mass()) * rod.length)
+    return 2 * m / (h * h) * C.roundoff_scale(rod, 0.25 * h * h)
+
+
+def _residual_constrained(delta, base, args):
+    """RATTLE first stage: ``p_k + D₁L_d + f⁻ + (h/2) f_c(q_k, λ) = 0`` and ``g(q_{k+1}) = 0``;
+    unknown (N+1, 9) = (Δq, λ̃) with λ = s·λ̃ (see :mod:`jaxbeam.constraints`)."""
+    scene, st, t_mid, h = args
+    rod = scene.rod
+    x = base + delta
+    off = K.offset(scene)
+    dq, lt = K.unpack(x, off)
+    phi1, R1 = C.configuration(st, dq)
+    p0 = jnp.concatenate([rod.node_mass()[:, None] * st.v, rod.node_inertia() * st.omega], -1)
+    r = p0 + _D(scene, st.phi, st.R, phi1, R1, t_mid, h, 0)
+    nc = _nonconservative(scene, st.phi, st.R, phi1, R1, t_mid, h)
+    if nc is not None:
+        r = r + nc[0]
+    fc, tc = K.constraint_forces(rod, st.phi, st.R, _lam_scale(rod, h) * lt)
+    r = r + 0.5 * h * jnp.concatenate([fc, tc], -1)
+    r = jnp.where(C.free_mask6(scene), r * _scale(rod, h), delta[:, :6])
+    g = K.constraint_violation(rod, phi1, R1) * (rod.h / rod.length)[:, None]
+    return K.pack_rows(r, g, delta, off)
+
+
 class ImplicitMidpoint(AbstractIntegrator):
     """Variational midpoint integrator with time step ``dt`` (see the module docstring).
 
@@ -129,6 +157,7 @@ class ImplicitMidpoint(AbstractIntegrator):
             raise ValueError(f"dt must be positive; got {self.dt}")
         if int(self.max_iter) < 1:
             raise ValueError(f"max_iter must be ≥ 1; got {self.max_iter}")
+        K.check_constraint(scene, state)
 
     def init(self, scene, state, t):
         return ()
@@ -142,10 +171,16 @@ class ImplicitMidpoint(AbstractIntegrator):
         guess = h * jnp.concatenate([state.v, state.omega], -1)
         guess = C.prescribe_increment(scene, state, guess, t1, reference)
         args = (scene, state, t_mid, h)
+        constrained = scene.constraint is not None
+        if constrained:
+            guess = K.pack(guess, jnp.zeros((rod.n_elements, 3), dtype), K.offset(scene))
         dq, ns = newton_block(
-            _residual, C.retract_linear, guess, args, jnp.zeros_like(guess),
-            rtol=self.rtol, atol=self.atol, max_iter=self.max_iter, ls_steps=self.ls_steps,
+            _residual_constrained if constrained else _residual, C.retract_linear, guess, args,
+            jnp.zeros_like(guess), rtol=self.rtol, atol=self.atol, max_iter=self.max_iter,
+            ls_steps=self.ls_steps,
         )
+        if constrained:
+            dq = dq[:, :6]
         phi1, R1 = C.configuration(state, dq)
         p1 = _D(scene, state.phi, state.R, phi1, R1, t_mid, h, 1)
         nc = _nonconservative(scene, state.phi, state.R, phi1, R1, t_mid, h)
@@ -154,5 +189,8 @@ class ImplicitMidpoint(AbstractIntegrator):
         v1 = p1[:, :3] / rod.node_mass()[:, None]
         w1 = p1[:, 3:] / rod.node_inertia()
         new = scene.apply_boundary(RodState(phi1, R1, v1, w1), t1, reference)
+        if constrained:  # RATTLE second stage: velocities tangent to the constraint manifold
+            v1, w1 = K.project_velocity(scene, new.phi, new.R, new.v, new.omega)
+            new = RodState(new.phi, new.R, v1, w1)
         stats = StepStats(ns.iterations.astype(jnp.int32), ns.residual, ns.converged)
         return new, (), stats
