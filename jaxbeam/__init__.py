@@ -10,6 +10,7 @@ from .boundary import (
     EndForce as EndForce,
     EndMoment as EndMoment,
     Free as Free,
+    KeyframeMotion as KeyframeMotion,
     Pinned as Pinned,
 )
 from .diagnostics import (
@@ -34,6 +35,7 @@ from .fields import (
     AbstractField as AbstractField,
     DipoleSource as DipoleSource,
     FunctionField as FunctionField,
+    GradientField as GradientField,
     PiecewiseLinearField as PiecewiseLinearField,
     SplineField as SplineField,
     SumField as SumField,
@@ -48,6 +50,7 @@ from .rod import (
     RectangularSection as RectangularSection,
     Rod as Rod,
     TubeSection as TubeSection,
+    arc_centreline as arc_centreline,
     element_strains as element_strains,
     seed_tensor as seed_tensor,
     standard_tensor as standard_tensor,

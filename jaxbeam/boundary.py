@@ -29,6 +29,7 @@ __all__ = [
     "Free",
     "Pinned",
     "Clamped",
+    "KeyframeMotion",
     "AbstractLoad",
     "EndForce",
     "EndMoment",
@@ -99,6 +100,48 @@ class Clamped(AbstractBoundary):
         (p, R), (v, dR) = jax.jvp(self.motion, (t,), (jnp.ones_like(t),))
         w = vee(R.T @ dR)
         return p.astype(phi0.dtype), R.astype(R0.dtype), v.astype(phi0.dtype), w.astype(phi0.dtype)
+
+
+class KeyframeMotion:
+    """A moving-base path through keyframes for ``Clamped(motion=...)``: positions interpolated
+    linearly and rotations along the geodesic ``R_i exp(s·log(R_iᵀR_{i+1}))`` between
+    ``times`` (K,) s, held outside ``[times[0], times[-1]]``. ``positions`` (K, 3) m,
+    ``rotations`` (K, 3, 3) or None (identity). Hashable (a static field of ``Clamped``), so
+    equal paths share a compiled step. Velocities are piecewise constant (from autodiff)."""
+
+    def __init__(self, times, positions, rotations=None):
+        import numpy as np
+
+        t = np.asarray(times, float)
+        p = np.asarray(positions, float)
+        if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0):
+            raise ValueError("KeyframeMotion times must be ≥ 2 strictly increasing values (s)")
+        if p.shape != (t.size, 3):
+            raise ValueError(f"KeyframeMotion positions must have shape ({t.size}, 3); got {p.shape}")
+        R = np.broadcast_to(np.eye(3), (t.size, 3, 3)) if rotations is None else np.asarray(rotations, float)
+        if R.shape != (t.size, 3, 3):
+            raise ValueError(f"KeyframeMotion rotations must have shape ({t.size}, 3, 3); got {R.shape}")
+        check_rotations("KeyframeMotion.rotations", jnp.asarray(R))
+        self.times, self.positions, self.rotations = tuple(t), tuple(map(tuple, p)), tuple(R.reshape(-1))
+
+    def __call__(self, t):
+        from .lie import exp_so3, log_so3
+
+        ts = jnp.asarray(self.times, jnp.result_type(t, float))
+        P = jnp.asarray(self.positions, ts.dtype)
+        Rs = jnp.asarray(self.rotations, ts.dtype).reshape(-1, 3, 3)
+        i = jnp.clip(jnp.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
+        s = jnp.clip((t - ts[i]) / (ts[i + 1] - ts[i]), 0.0, 1.0)
+        p = P[i] + s * (P[i + 1] - P[i])
+        R = Rs[i] @ exp_so3(s * log_so3(Rs[i].T @ Rs[i + 1]))
+        return p, R
+
+    def __hash__(self):
+        return hash((self.times, self.positions, self.rotations))
+
+    def __eq__(self, other):
+        return isinstance(other, KeyframeMotion) and (self.times, self.positions, self.rotations) == (
+            other.times, other.positions, other.rotations)
 
 
 def _scale(scale, t, dtype):

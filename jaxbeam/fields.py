@@ -20,6 +20,7 @@ from ._checks import check_finite
 __all__ = [
     "AbstractField",
     "UniformField",
+    "GradientField",
     "PiecewiseLinearField",
     "SplineField",
     "DipoleSource",
@@ -55,6 +56,40 @@ class UniformField(AbstractField):
 
     def __call__(self, x, t):
         return self.b.astype(jnp.result_type(x))
+
+
+class GradientField(AbstractField):
+    """Uniform field plus a constant gradient: ``b(x) = b0 + G (x − origin)`` (T, T/m, m), e.g.
+    the centre region of a Maxwell or gradient coil. In a current-free region ∇·b = 0 and
+    ∇×b = 0, i.e. ``G`` symmetric and trace free: that is checked (relative to max|G|, 1e-9) unless
+    ``allow_nonphysical=True``."""
+
+    b0: jax.Array
+    gradient: jax.Array
+    origin: jax.Array
+
+    def __init__(self, b0, gradient, origin=(0.0, 0.0, 0.0), *, allow_nonphysical=False):
+        self.b0 = jnp.asarray(b0)
+        self.gradient = jnp.asarray(gradient, self.b0.dtype)
+        self.origin = jnp.asarray(origin, self.b0.dtype)
+        for name, a, shape in (("b0", self.b0, (3,)), ("gradient", self.gradient, (3, 3)), ("origin", self.origin, (3,))):
+            if a.shape != shape:
+                raise ValueError(f"GradientField {name} must have shape {shape}; got {a.shape}")
+            check_finite(f"{name} (field)", a)
+        if not allow_nonphysical and not isinstance(self.gradient, jax.core.Tracer):
+            import numpy as np
+
+            G = np.asarray(self.gradient, float)
+            scale = max(np.max(np.abs(G)), 1e-300)
+            if np.max(np.abs(G - G.T)) > 1e-9 * scale or abs(np.trace(G)) > 1e-9 * scale:
+                raise ValueError(
+                    "GradientField gradient must be symmetric and trace free (∇×b = 0, ∇·b = 0 in a "
+                    f"current-free region); got asymmetry {np.max(np.abs(G - G.T)):.3g} and trace "
+                    f"{np.trace(G):.3g} T/m. Pass allow_nonphysical=True to use it anyway.")
+
+    def __call__(self, x, t):
+        dt = jnp.result_type(x)
+        return (self.b0 + self.gradient @ (x - self.origin)).astype(dt)
 
 
 def _check_path(times, values, name):

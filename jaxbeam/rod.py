@@ -30,6 +30,7 @@ __all__ = [
     "RectangularSection",
     "seed_tensor",
     "standard_tensor",
+    "arc_centreline",
     "element_strains",
     "nodal_weights",
 ]
@@ -158,6 +159,45 @@ def element_strains(phi, R, h):
     return eps, theta / h[:, None]
 
 
+def _frame_along(d):
+    """The minimal rotation taking e_x to the unit vector ``d`` (the straight rod's rest frame)."""
+    return _min_rotation(np.array([1.0, 0.0, 0.0]), d)
+
+
+def _min_rotation(a, b):
+    """Rotation matrix of the smallest rotation taking unit vector ``a`` to unit vector ``b``."""
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.dot(a, b))
+    if s < 1e-14:
+        if c > 0:
+            return np.eye(3)
+        p = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        p /= np.linalg.norm(p)
+        return 2 * np.outer(p, p) - np.eye(3)
+    return np.asarray(exp_so3(jnp.asarray(axis / s * np.arctan2(s, c))))
+
+
+def arc_centreline(radius, angle, n_elements, *, origin=(0.0, 0.0, 0.0), direction=(1.0, 0.0, 0.0),
+                   normal=(0.0, 1.0, 0.0), tangents=False):
+    """Nodes (N+1, 3) of a circular arc of ``radius`` (m) and ``angle`` (rad) starting at
+    ``origin`` along ``direction`` and curving towards ``normal`` (its part orthogonal to
+    ``direction``), equally spaced in arc length — e.g. for :meth:`Rod.from_centreline`.
+    ``tangents=True`` returns ``(nodes, exact unit tangents)``."""
+    if not radius > 0 or not angle > 0:
+        raise ValueError(f"radius and angle must be positive; got radius={radius}, angle={angle}")
+    d = np.asarray(direction, float)
+    d /= np.linalg.norm(d)
+    m = np.asarray(normal, float) - np.dot(normal, d) * d
+    if np.linalg.norm(m) < 1e-12:
+        raise ValueError("normal must not be parallel to direction")
+    m /= np.linalg.norm(m)
+    a = np.linspace(0.0, angle, n_elements + 1)
+    P = np.asarray(origin, float) + radius * (np.sin(a)[:, None] * d + (1 - np.cos(a))[:, None] * m)
+    if tangents:
+        return P, np.cos(a)[:, None] * d + np.sin(a)[:, None] * m
+    return P
+
+
 class Rod(eqx.Module):
     """A discretised Cosserat rod (see the module docstring for the meaning of each field).
 
@@ -268,6 +308,46 @@ class Rod(eqx.Module):
             mu=mu,
             allow_zero_stiffness=allow_zero_stiffness,
         )
+
+    @classmethod
+    def from_centreline(cls, positions, section, material, *, frames=None, tangents=None, shear_correction=1.0,
+                        mu=0.0, dtype=None):
+        """Pre-curved rod through the rest nodes ``positions`` (N+1, 3) with a section and
+        material (possibly per element). ``frames`` (N+1, 3, 3) are the rest material frames
+        (first column the tangent direction); default: the straight rod's frame at the first
+        tangent, parallel-transported (rotation-minimising) along the nodal ``tangents`` (N+1, 3)
+        — given, or estimated to second order (mean of the adjacent chord directions inside,
+        ``2·chord − neighbour`` at the ends) — i.e. no rest twist. The rest shape is stress free."""
+        P = np.asarray(positions, float)
+        if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 2:
+            raise ValueError(f"positions must have shape (N+1, 3) with N ≥ 1; got {P.shape}")
+        chords = np.diff(P, axis=0)
+        L = np.linalg.norm(chords, axis=1)
+        if np.any(L <= 0):
+            raise ValueError(f"positions: element {int(np.argmin(L))} has zero length (coincident nodes)")
+        n = P.shape[0] - 1
+        dtype = dtype or jnp.result_type(float)
+        if frames is None:
+            if tangents is None:
+                c = chords / L[:, None]
+                t = np.concatenate([c[:1], c[:-1] + c[1:], c[-1:]], 0)
+                t /= np.linalg.norm(t, axis=1, keepdims=True)
+                if n >= 2:
+                    t[0], t[-1] = 2 * c[0] - t[1], 2 * c[-1] - t[-2]
+            else:
+                t = np.asarray(tangents, float)
+                if t.shape != P.shape:
+                    raise ValueError(f"tangents must have shape {P.shape}; got {t.shape}")
+            t = t / np.linalg.norm(t, axis=1, keepdims=True)
+            R = [_frame_along(t[0])]
+            for j in range(1, n + 1):
+                R.append(_min_rotation(t[j - 1], t[j]) @ R[-1])
+            frames = np.stack(R)
+        base = cls.straight(float(L.sum()), n, section, material, shear_correction=shear_correction, mu=mu,
+                            dtype=dtype)
+        return cls.from_rest_shape(
+            jnp.asarray(P, dtype), jnp.asarray(frames, dtype), EA=base.C[:, 0], GA=base.C[:, 1], GA_z=base.C[:, 2],
+            GJ=base.K[:, 0], EI=base.K[:, 1], EI_z=base.K[:, 2], rhoA=base.rhoA, rhoJ=base.rhoJ, mu=base.mu)
 
     @classmethod
     def straight(

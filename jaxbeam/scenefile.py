@@ -43,6 +43,10 @@ UNITS = {
     "rod.section.inner_radius": "m", "rod.section.width": "m", "rod.section.height": "m",
     "rod.material.E": "Pa", "rod.material.G": "Pa", "rod.material.nu": "1", "rod.material.rho": "kg/m³",
     "rod.magnetisation.M": "A/m", "rod.magnetisation.mu": "A·m (dipole moment per length)",
+    "rod.rest_shape.radius": "m", "rod.rest_shape.angle": "rad", "rod.rest_shape.normal": "1 (direction)",
+    "rod.rest_shape.positions": "m", "rod.rest_shape.frames": "1 (rotation matrices)",
+    "fields.b0": "T", "fields.gradient": "T/m", "fields.origin": "m",
+    "boundary.motion.times": "s", "boundary.motion.positions": "m", "boundary.motion.rotations": "1 (rotation matrices)",
     "gravity.g": "m/s²", "fields.b": "T", "fields.values": "T", "fields.times": "s",
     "fields.position": "m", "fields.moment": "A·m²", "loads.force": "N", "loads.moment": "N·m",
     "loads.f": "N/m", "loads.tau": "N·m/m", "loads.scale.times": "s", "loads.scale.values": "1",
@@ -69,6 +73,7 @@ _FIELDS = {
     "piecewise_linear": ({"times", "values"}, set()),
     "spline": ({"times", "values"}, set()),
     "dipole": ({"position", "moment"}, {"times"}),
+    "gradient": ({"b0", "gradient"}, {"origin"}),
 }
 _LOADS = {
     "end_force": ("force", {"end", "follower", "scale"}),
@@ -76,7 +81,9 @@ _LOADS = {
     "distributed_force": ("f", {"follower", "scale"}),
     "distributed_torque": ("tau", {"follower", "scale"}),
 }
-_BCS = {"free": set(), "pinned": {"position"}, "clamped": {"position", "rotation"}}
+_BCS = {"free": set(), "pinned": {"position"}, "clamped": {"position", "rotation", "motion"}}
+_MODELS = {"simo_reissner", "kirchhoff"}
+_REST = {"straight": set(), "arc": {"radius", "angle", "normal"}, "nodes": {"positions", "frames"}}
 _TOP = {"meta", "rod", "gravity", "fields", "loads", "boundary", "damping", "drag", "integrator", "output"}
 _REQUIRED_TOP = {"rod", "integrator", "output"}
 
@@ -304,7 +311,7 @@ def _validate(d, source="scene"):
     # rod
     rod = d.get("rod", {})
     n = None
-    if V.table(rod, "rod", {"length", "n_elements", "origin", "direction", "shear_correction", "section", "material", "magnetisation", "dtype"}, ("length", "n_elements", "section", "material")) is not None:
+    if V.table(rod, "rod", {"length", "n_elements", "origin", "direction", "shear_correction", "section", "material", "magnetisation", "dtype", "model", "rest_shape"}, ("length", "n_elements", "section", "material")) is not None:
         r = {}
         r["length"] = V.num(rod, "length", "rod", low=0)
         n = r["n_elements"] = V.num(rod, "n_elements", "rod", integer=True, low=1, low_open=False)
@@ -317,6 +324,16 @@ def _validate(d, source="scene"):
         per = [(), (N,)]
         r["shear_correction"] = V.array(rod, "shear_correction", "rod", per, default=1.0, positive=True)
         r["dtype"] = V.choice(rod, "dtype", "rod", {"float64", "float32"}, default="float64")
+        r["model"] = V.choice(rod, "model", "rod", _MODELS, default="simo_reissner")
+        if "rest_shape" in rod:
+            rs = r["rest_shape"] = _rest_shape(V, rod["rest_shape"], "rod.rest_shape", N)
+            Lrs = None
+            if rs and rs["kind"] == "arc" and None not in (rs["radius"], rs["angle"]):
+                Lrs = rs["radius"] * rs["angle"]
+            elif rs and rs["kind"] == "nodes" and rs.get("positions") is not None:
+                Lrs = float(np.sum(np.linalg.norm(np.diff(np.asarray(rs["positions"]), axis=0), axis=1)))
+            if Lrs is not None and r["length"] is not None and abs(Lrs - r["length"]) > 1e-9 * max(Lrs, r["length"]):
+                V.err("rod.length", r["length"], f"the length of rod.rest_shape ({Lrs!r} m: radius·angle or the sum of the chords)")
         # section
         sec = rod.get("section", {})
         if V.table(sec, "rod.section", {"kind", *{k for v in _SECTIONS.values() for k in v}}, ("kind",)) is not None:
@@ -489,6 +506,53 @@ def _integrator_class(kind):
     return cls
 
 
+def _rest_shape(V, rs, p, N):
+    if V.table(rs, p, {"kind", *{k for v in _REST.values() for k in v}}, ("kind",)) is None:
+        return None
+    kind = V.choice(rs, "kind", p, set(_REST))
+    if kind is None:
+        return None
+    for k in rs:
+        if k != "kind" and k not in _REST[kind]:
+            V.err(f"{p}.{k}", rs[k], f"no such key for kind {kind!r} (allowed: {', '.join(sorted(_REST[kind])) or 'none'})")
+    o = {"kind": kind}
+    if kind == "arc":
+        o["radius"] = V.num(rs, "radius", p, low=0)
+        o["angle"] = V.num(rs, "angle", p, low=0)
+        o["normal"] = V.array(rs, "normal", p, [(3,)], default=[0.0, 1.0, 0.0])
+    elif kind == "nodes":
+        M = None if N is None else N + 1
+        P = o["positions"] = V.array(rs, "positions", p, [(M, 3)])
+        if P is not None and np.any(np.linalg.norm(np.diff(np.asarray(P), axis=0), axis=1) == 0):
+            V.err(f"{p}.positions", P, "distinct consecutive nodes (no zero-length element)")
+        if "frames" in rs:
+            F = V.array(rs, "frames", p, [(M, 3, 3)])
+            if F is not None:
+                a = np.asarray(F)
+                if np.max(np.abs(np.einsum("nji,njk->nik", a, a) - np.eye(3))) > 1e-9 or np.any(np.abs(np.linalg.det(a) - 1) > 1e-9):
+                    F = V.err(f"{p}.frames", F, "rotation matrices (orthogonal, det +1)")
+            o["frames"] = F
+    return o
+
+
+def _motion(V, m, p):
+    if V.table(m, p, {"times", "positions", "rotations"}, ("times", "positions")) is None:
+        return None
+    t = V.array(m, "times", p, [(None,)])
+    K = None if t is None else len(t)
+    if t is not None and (K < 2 or np.any(np.diff(t) <= 0)):
+        V.err(f"{p}.times", t, "at least 2 strictly increasing times in s")
+    o = {"times": t, "positions": V.array(m, "positions", p, [(K, 3)])}
+    if "rotations" in m:
+        R = V.array(m, "rotations", p, [(K, 3, 3)])
+        if R is not None:
+            a = np.asarray(R)
+            if np.max(np.abs(np.einsum("nji,njk->nik", a, a) - np.eye(3))) > 1e-9 or np.any(np.abs(np.linalg.det(a) - 1) > 1e-9):
+                R = V.err(f"{p}.rotations", R, "rotation matrices (orthogonal, det +1)")
+        o["rotations"] = R
+    return o
+
+
 def _scale(V, s, p):
     if s is None:
         return None
@@ -505,7 +569,7 @@ def _scale(V, s, p):
 
 
 def _field(V, f, p):
-    if V.table(f, p, {"kind", "b", "times", "values", "position", "moment"}, ("kind",)) is None:
+    if V.table(f, p, {"kind", "b", "times", "values", "position", "moment", "b0", "gradient", "origin"}, ("kind",)) is None:
         return None
     kind = V.choice(f, "kind", p, set(_FIELDS))
     if kind is None:
@@ -517,6 +581,15 @@ def _field(V, f, p):
     o = {"kind": kind}
     if kind == "uniform":
         o["b"] = V.array(f, "b", p, [(3,)])
+    elif kind == "gradient":
+        o["b0"] = V.array(f, "b0", p, [(3,)])
+        G = o["gradient"] = V.array(f, "gradient", p, [(3, 3)])
+        o["origin"] = V.array(f, "origin", p, [(3,)], default=[0.0, 0.0, 0.0])
+        if G is not None:
+            a = np.asarray(G)
+            sc = max(np.max(np.abs(a)), 1e-300)
+            if np.max(np.abs(a - a.T)) > 1e-9 * sc or abs(np.trace(a)) > 1e-9 * sc:
+                V.err(f"{p}.gradient", G, "a symmetric, trace-free 3×3 gradient in T/m (∇×b = 0 and ∇·b = 0)")
     elif kind in ("piecewise_linear", "spline"):
         t = o["times"] = V.array(f, "times", p, [(None,)])
         K = len(t) if t is not None else None
@@ -564,7 +637,7 @@ def _load(V, f, p, N):
 def _bc(V, b, p):
     if isinstance(b, str):
         b = {"kind": b}
-    if V.table(b, p, {"kind", "position", "rotation"}, ("kind",)) is None:
+    if V.table(b, p, {"kind", "position", "rotation", "motion"}, ("kind",)) is None:
         return None
     kind = V.choice(b, "kind", p, set(_BCS))
     if kind is None:
@@ -582,6 +655,10 @@ def _bc(V, b, p):
             if np.max(np.abs(a.T @ a - np.eye(3))) > 1e-9 or abs(np.linalg.det(a) - 1) > 1e-9:
                 R = V.err(f"{p}.rotation", R, "a rotation matrix (orthogonal, det +1, rows as nested lists)")
         o["rotation"] = R
+    if "motion" in b and "motion" in _BCS[kind]:
+        if "position" in b or "rotation" in b:
+            V.err(f"{p}.motion", b["motion"], f"either {p}.motion or a held position/rotation, not both")
+        o["motion"] = _motion(V, b["motion"], f"{p}.motion")
     return o
 
 
@@ -609,7 +686,8 @@ def _build(d, dtype=None, scene_only=False):
 
     from . import boundary as B
     from . import fields as Fm
-    from .rod import CircularSection, Material, RectangularSection, Rod, TubeSection
+    from .constraints import Inextensible
+    from .rod import CircularSection, Material, RectangularSection, Rod, TubeSection, arc_centreline
     from .scene import Drag, KelvinVoigt, Scene
 
     r = d["rod"]
@@ -637,12 +715,23 @@ def _build(d, dtype=None, scene_only=False):
             mu = A_(g["M"]) * area[:, None]
         else:
             mu = A_(g["mu"])
-    rod = Rod.straight(r["length"], n, section, material, shear_correction=A_(r["shear_correction"]), mu=mu,
-                       origin=tuple(r["origin"]), direction=tuple(r["direction"]), dtype=dtype)
+    rs = r.get("rest_shape") or {"kind": "straight"}
+    kw = dict(shear_correction=A_(r["shear_correction"]), mu=mu, dtype=dtype)
+    if rs["kind"] == "straight":
+        rod = Rod.straight(r["length"], n, section, material, origin=tuple(r["origin"]), direction=tuple(r["direction"]), **kw)
+    else:
+        if rs["kind"] == "arc":
+            P, T = arc_centreline(rs["radius"], rs["angle"], n, origin=r["origin"], direction=r["direction"],
+                                  normal=rs["normal"], tangents=True)
+            rod = Rod.from_centreline(P, section, material, tangents=T, **kw)
+        else:
+            rod = Rod.from_centreline(rs["positions"], section, material, frames=rs.get("frames"), **kw)
     fields = []
     for f in d["fields"]:
         if f["kind"] == "uniform":
             fields.append(Fm.UniformField(A_(f["b"])))
+        elif f["kind"] == "gradient":
+            fields.append(Fm.GradientField(A_(f["b0"]), A_(f["gradient"]), A_(f["origin"])))
         elif f["kind"] == "piecewise_linear":
             fields.append(Fm.PiecewiseLinearField(A_(f["times"]), A_(f["values"])))
         elif f["kind"] == "spline":
@@ -662,7 +751,10 @@ def _build(d, dtype=None, scene_only=False):
         loads.append(cls(A_(l[_LOADS[l["kind"]][0]]), **kw))
 
     def bc(b):
-        kw = {k: A_(v) for k, v in b.items() if k != "kind"}
+        kw = {k: A_(v) for k, v in b.items() if k not in ("kind", "motion")}
+        if b.get("motion") is not None:
+            m = b["motion"]
+            kw["motion"] = B.KeyframeMotion(m["times"], m["positions"], m.get("rotations"))
         return {"free": B.Free, "pinned": B.Pinned, "clamped": B.Clamped}[b["kind"]](**kw)
 
     damping = None
@@ -672,7 +764,7 @@ def _build(d, dtype=None, scene_only=False):
     drag = Drag(A_(d["drag"]["c"]), A_(d["drag"]["c_rot"])) if "drag" in d else None
     scene = Scene(rod, left=bc(d["boundary"]["left"]), right=bc(d["boundary"]["right"]),
                   gravity=A_(d["gravity"]["g"]) if "gravity" in d else None, field=field, loads=tuple(loads),
-                  damping=damping, drag=drag)
+                  damping=damping, drag=drag, constraint=Inextensible() if r.get("model") == "kirchhoff" else None)
     if scene_only:
         return scene
     it = d["integrator"]

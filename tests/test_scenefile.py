@@ -80,6 +80,15 @@ BAD = [  # (key path to change, new value, key path expected in the error)
     ("rod.section", {"kind": "tube", "outer_radius": 1e-3, "inner_radius": 2e-3}, "rod.section.inner_radius"),
     ("rod.magnetisation", {"kind": "axial", "M": [1e5, 0.0, 0.0]}, "rod.magnetisation.M"),
     ("rod.magnetisation", {"kind": "axial", "mu": 1.0}, "rod.magnetisation.mu"),
+    ("rod.model", "cosserat-ish", "rod.model"),
+    ("rod.rest_shape", {"kind": "arc", "radius": 0.1, "angle": 1.0}, "rod.length"),  # 0.1 m arc ≠ 0.05 m
+    ("rod.rest_shape", {"kind": "arc", "radius": -0.1, "angle": 0.5}, "rod.rest_shape.radius"),
+    ("rod.rest_shape", {"kind": "nodes", "positions": [[0, 0, 0]] * 6}, "rod.rest_shape.positions"),
+    ("rod.rest_shape", {"kind": "helix"}, "rod.rest_shape.kind"),
+    ("fields", [{"kind": "gradient", "b0": [0, 0, 0], "gradient": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}], "fields[0].gradient"),
+    ("boundary.left", {"kind": "clamped", "motion": {"times": [0.0, 0.0], "positions": [[0, 0, 0]] * 2}}, "boundary.left.motion.times"),
+    ("boundary.left", {"kind": "clamped", "motion": {"times": [0.0, 1.0], "positions": [[0, 0, 0]]}}, "boundary.left.motion.positions"),
+    ("boundary.left", {"kind": "pinned", "motion": {"times": [0.0, 1.0], "positions": [[0, 0, 0]] * 2}}, "boundary.left.motion"),
 ]
 
 
@@ -209,3 +218,35 @@ def test_replace_revalidates():
     assert spec.replace(**{"rod.n_elements": 7}).build_scene().rod.n_elements == 7
     with pytest.raises(SceneFileError, match="rod.n_elements"):
         spec.replace(**{"rod.n_elements": -1})
+
+
+def test_curved_kirchhoff_moving_base_gradient_field(tmp_path):
+    """Rest shapes (arc, nodes), the Kirchhoff model, a keyframed moving base and a gradient
+    field map onto the Python objects and round-trip exactly."""
+    import jaxbeam as jb
+
+    d = base()
+    d["rod"].update(model="kirchhoff", rest_shape={"kind": "arc", "radius": 0.05 / 1.2, "angle": 1.2, "normal": [0.0, 0.0, 1.0]})
+    d["fields"] = [{"kind": "gradient", "b0": [0.0, 0.0, 0.01], "gradient": [[0.1, 0, 0], [0, -0.05, 0], [0, 0, -0.05]]}]
+    Rz = np.asarray(jb.lie.exp_so3(jax.numpy.asarray([0.0, 0.0, 0.3]))).tolist()
+    d["boundary"] = {"left": {"kind": "clamped", "motion": {"times": [0.0, 0.001, 0.003], "positions": [[0, 0, 0], [0.001, 0, 0], [0.001, 0.001, 0]],
+                                                            "rotations": [np.eye(3).tolist(), np.eye(3).tolist(), Rz]}}}
+    d["integrator"] = {"kind": "implicit_midpoint", "dt": 1e-4}
+    d["output"] = {"t_end": 0.003, "save_interval": 1e-3}
+    spec = SceneSpec.from_dict(d)
+    p = save_scene(spec, tmp_path / "curved.toml")
+    assert load_scene(p) == spec
+    scene, integ, _ = spec.build()
+    assert isinstance(scene.constraint, jb.Inextensible) and isinstance(scene.field, jb.GradientField)
+    P, T = jb.arc_centreline(0.05 / 1.2, 1.2, 5, normal=(0.0, 0.0, 1.0), tangents=True)
+    np.testing.assert_allclose(np.asarray(scene.rod.rest_phi), P, atol=1e-15)
+    chord = 2 * (0.05 / 1.2) * np.sin(0.12)  # discrete curvature: turning angle / element chord
+    np.testing.assert_allclose(np.asarray(scene.rod.kappa0)[:, 1], -0.24 / chord, rtol=1e-12)  # about −y, towards +z
+    p2, R2, _, _ = scene.left.pose(0.002, scene.rod.rest_phi[0], scene.rod.rest_R[0])
+    np.testing.assert_allclose(np.asarray(p2), [0.001, 0.0005, 0.0], atol=1e-15)
+    np.testing.assert_allclose(np.asarray(R2), np.asarray(jb.lie.exp_so3(jax.numpy.asarray([0.0, 0.0, 0.15]))), atol=1e-14)
+    # nodes: the same arc given by its nodes builds the same rest shape up to the end-tangent estimate
+    d2 = mutate(d, "rod.rest_shape", {"kind": "nodes", "positions": P.tolist()})
+    d2["rod"]["length"] = float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))
+    rod2 = SceneSpec.from_dict(d2).build_scene().rod
+    np.testing.assert_allclose(np.asarray(rod2.rest_phi), P, atol=1e-15)
