@@ -74,7 +74,8 @@ def cmd_run(args):
         print(f"jaxbeam: {out} exists: pass --resume to continue it or --overwrite", file=sys.stderr)
         return 2
     info = run_to_file(spec, out, resume=args.resume, chunk_saves=args.chunk_saves, progress=bar,
-                       fmt="npz" if args.npz else None, pause=args.pause)
+                       fmt="npz" if args.npz else None, pause=args.pause,
+                       min_chunk_seconds=args.min_chunk_seconds)
     other = info.wall - info.compute
     print(f"jaxbeam: wrote {info.path} ({info.n_saved} saves, {info.n_chunks} chunks"
           f"{', resumed at save ' + str(info.resumed_from) if info.resumed_from else ''}); "
@@ -217,6 +218,8 @@ def build_parser():
     r.add_argument("--resume", action="store_true", help="continue a partial results file")
     r.add_argument("--overwrite", action="store_true", help="replace an existing results file")
     r.add_argument("--chunk-saves", type=int, default=None, help="save times per chunk (default output.chunk_saves)")
+    r.add_argument("--min-chunk-seconds", type=float, default=1.0,
+                   help="lengthen chunks that compute faster than this (keeps the per-chunk overhead under a few %%; 0: off)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene key, e.g. rod.n_elements=5")
     r.add_argument("--npz", action="store_true", help="write .npz even when h5py is installed")
     r.add_argument("--pause", type=float, default=0.0, help="sleep this long after each chunk (demos, crash tests)")

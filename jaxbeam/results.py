@@ -199,6 +199,7 @@ class RunInfo:
     progress: float = 0.0
     resumed_from: int = 0
     complete: bool = False
+    chunk_saves: int = 0
 
     @property
     def overhead(self) -> float:
@@ -235,11 +236,17 @@ def _rows(scene, sol):
     return rows
 
 
-def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fmt=None, throw=True, pause=0.0) -> RunInfo:
+def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fmt=None, throw=True, pause=0.0,
+                min_chunk_seconds=1.0) -> RunInfo:
     """Simulate ``spec`` (a :class:`~jaxbeam.scenefile.SceneSpec` or scene-file path) into ``path``.
 
     ``chunk_saves`` (default ``spec.output.chunk_saves``) save times are computed per chunk and
-    appended. ``resume=True`` continues a partial file written for the same scene (a complete
+    appended. Each chunk costs a fixed ~10–30 ms on the host (file append, energies, dispatch);
+    so that this stays under a few per cent, chunks that compute faster than
+    ``min_chunk_seconds`` are lengthened once, after the first compiled chunk has been timed,
+    when the rest of the run is long enough to repay the one recompilation (a crash then loses at
+    most ``max(chunk_saves saves, min_chunk_seconds)`` of computing; ``None``/0 keeps
+    ``chunk_saves`` fixed). ``RunInfo.chunk_saves`` reports the size used last. ``resume=True`` continues a partial file written for the same scene (a complete
     file is left as is). ``progress``: a callable ``(t, t0, t_end)`` (e.g.
     :class:`jaxbeam.progress.ProgressBar`). ``pause`` sleeps that long after each chunk (demos
     and crash tests). Raises :class:`jaxbeam.SimulationError` on a failed step after writing the
@@ -308,13 +315,18 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
         integrator = dataclasses.replace(integrator, check_stability=False)
         info.compute += time.perf_counter() - t
     slept = 0.0
+    chunk_times = []
+    K0 = K
     while n < len(ts_all):
+        if len(ts_all) - n < K:  # a short tail: the compiled base size, not a new compilation
+            K = K0
         m = min(n + K, len(ts_all))
         t = time.perf_counter()
         t_a = np.asarray(ts_all[n - 1])  # an array, so chunks share one compiled rollout
         sol = simulate(scene, integrator, state, t0=t_a, t1=float(ts_all[m - 1]), ts=ts_all[n:m], throw=throw)
         jax.block_until_ready(sol.states.phi)
         info.compute += time.perf_counter() - t
+        chunk_times.append((m - n, time.perf_counter() - t))
         t = time.perf_counter()
         rows = _rows(scene, sol)
         info.diagnostics += time.perf_counter() - t
@@ -332,9 +344,18 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
             info.progress += time.perf_counter() - t
         if failed:
             break
+        if min_chunk_seconds and len(chunk_times) == 2 and chunk_times[1][0] == K:
+            (k0, w0), (k1, w1) = chunk_times
+            per_save = w1 / k1
+            compile_s = max(w0 - k0 * per_save, 0.0)
+            left = len(ts_all) - n
+            want = int(np.ceil(min_chunk_seconds / max(per_save, 1e-12)))
+            want = K * 2 ** int(np.ceil(np.log2(max(want / K, 1.0))))  # K·2^j: few distinct sizes to compile
+            if want > 2 * K and want <= left and left * per_save > 10 * compile_s + min_chunk_seconds:
+                K = want
         if pause:
             time.sleep(pause)
             slept += pause
-    info.n_saved, info.complete = n, n == len(ts_all)
+    info.n_saved, info.complete, info.chunk_saves = n, n == len(ts_all), K
     info.wall = time.perf_counter() - t_start - slept
     return info

@@ -171,17 +171,13 @@ def simulate(
         states, stats = None, None
         bad = unconv = coarse = jnp.asarray(-1, jnp.int32)
     # states after chunk c are at step (c+1)·chunk; the initial state is step 0
-    all_states = _prepend(state0, states)
-    idx = k // chunk
-    pick = lambda a: a[idx]
-    z = StepStats.ok(state0.phi.dtype)
-    all_stats = _prepend(z, stats)
+    picked, picked_stats = _select(state0, states, stats, jnp.asarray(k // chunk))
     sol = Solution(
         ts=jnp.asarray(t0 + k * dt, state0.phi.dtype),
-        states=jax.tree.map(pick, all_states),
-        iterations=all_stats.iterations[idx],
-        residual=all_stats.residual[idx],
-        converged=all_stats.converged[idx],
+        states=picked,
+        iterations=picked_stats.iterations,
+        residual=picked_stats.residual,
+        converged=picked_stats.converged,
         failed_step=bad,
         unconverged_step=unconv,
         coarse_step=coarse,
@@ -191,6 +187,15 @@ def simulate(
     if throw:
         sol = _raise_on_failure(sol, scene, integrator)
     return sol
+
+
+@jax.jit
+def _select(state0, states, stats, idx):
+    """The saved states and step reports at chunk indices ``idx`` (0 = the initial state), in one
+    compiled call (eager indexing of every leaf cost ~20 ms per call in chunked runs)."""
+    all_states = _prepend(state0, states)
+    all_stats = _prepend(StepStats.ok(state0.phi.dtype), stats)
+    return jax.tree.map(lambda a: a[idx], all_states), jax.tree.map(lambda a: a[idx], all_stats)
 
 
 def _prepend(first, rest):
