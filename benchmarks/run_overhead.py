@@ -1,10 +1,11 @@
 """Overhead of chunked runs to a results file with a progress bar, against one uncut rollout.
 
 Case P1 from its scene file (N = 50, Δt = 1e-5 s, a save every 1 ms). Measured warm (every
-rollout compiled before timing): (a) one ``simulate`` call with all save times, (b)
-``run_to_file`` with fixed chunks of ``chunk_saves`` saves (``min_chunk_seconds=0``), (c)
-``run_to_file`` as ``jaxbeam run`` does it (chunks lengthened to ≥ 1 s of computing), both (b)
-and (c) writing HDF5 and drawing the progress bar. overhead = wall / wall(a) − 1.
+rollout compiled before timing, best of two): one ``simulate`` call with all save times, and
+``run_to_file`` (HDF5 file, progress bar) with chunks of ``chunk_saves`` saves.
+overhead = wall / wall(single) − 1; host_per_chunk_ms = the time per chunk outside the rollout
+(file append, energies, progress, Python). ``jaxbeam run`` lengthens chunks that compute for
+less than 1 s when the rest of the run repays the recompilation (``min_chunk_seconds``).
 
     python benchmarks/run_overhead.py [--quick] [--json PATH]
 """
@@ -46,21 +47,30 @@ def main():
         jax.block_until_ready(sol.states.phi)
 
     single()
-    t0 = time.perf_counter()
-    single()
-    base = time.perf_counter() - t0
+    base = float("inf")
+    for _ in range(2):
+        t0 = time.perf_counter()
+        single()
+        base = min(base, time.perf_counter() - t0)
     recs.append(dict(method="single_simulate", wall_s=base, overhead=0.0, n_chunks=1))
+    sizes = (5, 25, 100) if a.quick else (10, 30, 100, 300)
     with tempfile.TemporaryDirectory() as d:
-        for label, mcs in (("fixed_chunks", 0.0), ("adaptive_chunks", 1.0)):
-            for rep in range(2):  # the first pass compiles every chunk size used
+        for K in sizes:
+            best = None
+            for rep in range(3):  # the first pass compiles the chunk size
                 bar = ProgressBar(stream=io.StringIO())
-                info = run_to_file(spec, Path(d) / f"{label}{rep}.h5", progress=bar, min_chunk_seconds=mcs)
-            recs.append(dict(method=label, wall_s=info.wall, overhead=info.wall / base - 1, n_chunks=info.n_chunks,
-                             final_chunk_saves=info.chunk_saves, io_s=info.io, diagnostics_s=info.diagnostics,
-                             progress_s=info.progress, rollout_s=info.compute,
-                             per_chunk_overhead_ms=1e3 * (info.wall - base) / max(info.n_chunks, 1)))
+                info = run_to_file(spec, Path(d) / f"k{K}_{rep}.h5", chunk_saves=K, progress=bar, min_chunk_seconds=0.0)
+                if rep and (best is None or info.wall < best.wall):
+                    best = info
+            info = best
+            recs.append(dict(method="run_to_file", chunk_saves=K, wall_s=info.wall, overhead=info.wall / base - 1,
+                             n_chunks=info.n_chunks, chunk_compute_s=info.compute / info.n_chunks, io_s=info.io,
+                             diagnostics_s=info.diagnostics, progress_s=info.progress, rollout_s=info.compute,
+                             host_per_chunk_ms=1e3 * (info.wall - info.compute) / info.n_chunks))
     for r in recs:
-        print(f"{r['method']:>16}: wall {r['wall_s']:.3f} s, {r['n_chunks']} chunks, overhead {100 * r['overhead']:+.1f}%")
+        extra = f", {r['chunk_compute_s']:.3f} s/chunk, host {r['host_per_chunk_ms']:.1f} ms/chunk" if "chunk_saves" in r else ""
+        print(f"{r['method']:>16} K={r.get('chunk_saves', '-')}: wall {r['wall_s']:.3f} s, {r['n_chunks']} chunks, "
+              f"overhead {100 * r['overhead']:+.1f}%{extra}")
     out = Path(a.json) if a.json else ROOT / "benchmarks" / "results" / "run_overhead.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(dict(case="P1", n_elements=scene.rod.n_elements, dt=rs.dt, t_end=t_end,

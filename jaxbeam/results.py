@@ -351,7 +351,9 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
             left = len(ts_all) - n
             want = int(np.ceil(min_chunk_seconds / max(per_save, 1e-12)))
             want = K * 2 ** int(np.ceil(np.log2(max(want / K, 1.0))))  # K·2^j: few distinct sizes to compile
-            if want > 2 * K and want <= left and left * per_save > 10 * compile_s + min_chunk_seconds:
+            # one new compilation (≈ compile_s, or up to ~15 s when the first chunk was already
+            # compiled in this process) must cost < 5% of the remaining work
+            if want > 2 * K and want <= left and left * per_save > 20 * max(compile_s, 15.0):
                 K = want
         if pause:
             time.sleep(pause)

@@ -1,5 +1,9 @@
 """Gradients through rollouts of the implicit integrators (Newton solves differentiated by the
-implicit function theorem), reverse and forward mode, against central finite differences."""
+implicit function theorem), reverse and forward mode, against central finite differences.
+
+The scene carries Kelvin–Voigt damping: its force must stay differentiable in the strain rates,
+or Newton's Jacobian and the implicit-function derivative miss the velocity dependence (a
+stop_gradient there once gave derivatives 0.4 % off while Newton still converged)."""
 
 import zlib
 
@@ -18,11 +22,12 @@ def build(p):
     rod = scene0.rod
     rod = rod.with_(K=rod.K * p["EI"][:, None])
     field = jb.PiecewiseLinearField(jnp.linspace(0.0, T1, 3), p["field"])
-    return jb.Scene(rod, gravity=scene0.gravity, field=field, drag=jb.Drag(c=p["drag"]))
+    return jb.Scene(rod, gravity=scene0.gravity, field=field, drag=jb.Drag(c=p["drag"]),
+                    damping=jb.KelvinVoigt.from_ratio(rod, p["kv"]))
 
 
 P0 = {"EI": jnp.array([1.0, 1.2, 0.9, 1.1]), "field": jnp.array([[0.0, 0.0, 0.02], [0.01, 0.0, 0.02], [0.0, 0.005, 0.015]]),
-      "drag": jnp.asarray(0.04418)}
+      "drag": jnp.asarray(0.04418), "kv": jnp.asarray(2e-6)}
 
 
 @pytest.mark.parametrize("kind", ["genalpha", "midpoint"])
@@ -37,7 +42,7 @@ def test_implicit_rollout_gradient_matches_fd(kind):
     f = jax.jit(loss)
     g = jax.jit(jax.grad(loss))(P0)
     key = jax.random.PRNGKey(zlib.crc32(kind.encode()))
-    keys = jax.random.split(key, 3)
+    keys = jax.random.split(key, len(P0))
     d = {k: 0.1 * jnp.abs(v) * jax.random.normal(kk, v.shape) + 1e-3 * (v == 0) * jax.random.normal(kk, v.shape)
          for (k, v), kk in zip(P0.items(), keys)}
     _, jv = jax.jit(lambda dd: jax.jvp(loss, (P0,), (dd,)))(d)

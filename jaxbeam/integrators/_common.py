@@ -50,18 +50,16 @@ def strain_rates(rod, phi, R, v, omega):
 
 
 def kv_force(scene, phi, R, eps_dot, kap_dot):
-    """Kelvin–Voigt force (spatial f, body τ) at ``(φ, R)`` for given strain rates: the
-    right-trivialised gradient of −Σ h (Fε̇·ε + Gκ̇·κ) with the rates held fixed."""
+    """Kelvin–Voigt force (spatial f, body τ) at ``(φ, R)`` for given strain rates:
+    ``−Σ h (F ε̇·∂ε/∂q + G κ̇·∂κ/∂q)`` (right-trivialised), i.e. the strain-map transpose applied to
+    the viscous stresses — a vector–Jacobian product, so the force stays differentiable in the
+    rates (Newton Jacobians and implicit-function derivatives see the velocity dependence)."""
     rod = scene.rod
     Fd = jnp.broadcast_to(scene.damping.F, eps_dot.shape)
     Gd = jnp.broadcast_to(scene.damping.G, kap_dot.shape)
-    ed, kd = jax.lax.stop_gradient(Fd * eps_dot), jax.lax.stop_gradient(Gd * kap_dot)
-
-    def pseudo(p, th):
-        eps, kap = element_strains(p, R @ _vexp(th), rod.h)
-        return jnp.sum(rod.h * (jnp.sum(ed * eps, -1) + jnp.sum(kd * kap, -1)))
-
-    gp, gt = jax.grad(pseudo, argnums=(0, 1))(phi, jnp.zeros_like(phi))
+    fn = lambda p, th: element_strains(p, R @ _vexp(th), rod.h)
+    _, pullback = jax.vjp(fn, phi, jnp.zeros_like(phi))
+    gp, gt = pullback((rod.h[:, None] * Fd * eps_dot, rod.h[:, None] * Gd * kap_dot))
     return -gp, -gt
 
 
