@@ -7,6 +7,21 @@ the JSON (records with method "reference"). Mesh error is part of every error (e
 compared with the finest-mesh reference). Each (method, N) is compiled once with a dynamic step
 count and dt, so compile_s (first call − second call) and wall_s (second call) are separate.
 
+The diffrax route (``jaxbeam.simulate_diffrax``: adaptive Tsit5 and Kvaerno5 on the same
+semi-discrete equations) runs over a tolerance grid (rtol = atol = tolerance); its ``dt`` is the
+mean accepted step. Each (solver, case, N) is compiled once ahead of time with the tolerance as a
+traced argument (compile_s on the first tolerance, 0 on the others). A tight-tolerance Tsit5 run
+on the reference mesh is an independent check of the reference: records with method
+"reference_check" hold ``gap_to_reference`` (max |tip − reference tip| / ℓ) beside the
+reference's own Richardson estimate ``reference_error_estimate``.
+
+Every record also carries ``error_vs_diffrax_check`` (its tip error against that diffrax run, on
+the reference mesh) where the check exists.
+
+``--quick`` is a smoke run (P1 and G1 at N = 10 only, the reference on the same mesh, so mesh
+error is not part of its errors; Kvaerno5 on G1 only; methods compiled once where the cases
+share a structure).
+
     python benchmarks/work_precision.py --quick [--json PATH]
 """
 
@@ -26,6 +41,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxbeam as jb  # noqa: E402
+from _timing import compile_and_time  # noqa: E402
 from jaxbeam.integrators.genalpha import GeneralizedAlpha  # noqa: E402
 from jaxbeam.integrators.midpoint import ImplicitMidpoint  # noqa: E402
 
@@ -75,7 +91,7 @@ def run(case, method, n, dt, save_dt, n_saves, horizon_saves=None, **kw):
     t0 = time.perf_counter()
     tips, ok, it = jax.block_until_ready(_rollout(scene, integ, jnp.asarray(nps), ns))
     wall = time.perf_counter() - t0
-    return dict(case=case, method=method, n_elements=n, dt=dt, wall_s=wall, compile_s=max(t_first - wall, 0.0),
+    return dict(case=case, method=method, n_elements=n, dt=dt, tolerance=None, wall_s=wall, compile_s=max(t_first - wall, 0.0),
                 converged=bool(ok), max_newton_iterations=int(it), tip=np.asarray(tips).tolist(),
                 length_m=float(c["length_m"]), **{k: v for k, v in kw.items()})
 
@@ -83,21 +99,62 @@ def run(case, method, n, dt, save_dt, n_saves, horizon_saves=None, **kw):
 def grid(quick):
     if quick:
         return {
-            "P1": dict(save_dt=0.1, n_saves=5, Ns=[10, 20], ref_N=20, ref_dt=1.25e-4,
-                       genalpha=[4e-3, 2e-3, 1e-3, 5e-4], midpoint=[1e-3, 5e-4]),
-            "P2": dict(save_dt=0.1, n_saves=5, Ns=[10, 20], ref_N=20, ref_dt=1.25e-4,
-                       genalpha=[5e-3, 2e-3, 1e-3, 5e-4], midpoint=[5e-4]),
+            "P1": dict(save_dt=0.1, n_saves=5, Ns=[10], ref_N=10, ref_dt=6.25e-5,
+                       genalpha=[2e-3, 1e-3], midpoint=[1e-3],
+                       diffrax_tsit5=[1e-6, 1e-9], diffrax_kvaerno5=[], check_tol=1e-10),
+            "P2": dict(save_dt=0.1, n_saves=5, Ns=[10], ref_N=10, ref_dt=6.25e-5,
+                       genalpha=[2e-3, 1e-3], midpoint=[1e-3],
+                       diffrax_tsit5=[1e-6, 1e-9], diffrax_kvaerno5=[], check_tol=1e-10),
             "G1": dict(save_dt=0.2, n_saves=5, Ns=[10], ref_N=10, ref_dt=1.25e-3,
-                       genalpha=[0.05, 0.02, 0.01], midpoint=[]),
+                       genalpha=[0.02, 0.01], midpoint=[], diffrax_tsit5=[], diffrax_kvaerno5=[1e-4],
+                       check_tol=None),
         }
     return {
         "P1": dict(save_dt=0.1, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=6.25e-5,
-                   genalpha=[4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4], midpoint=[1e-3, 5e-4, 2.5e-4]),
+                   genalpha=[4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4], midpoint=[1e-3, 5e-4, 2.5e-4],
+                   diffrax_tsit5=[1e-6, 1e-8, 1e-10], diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5]},  # dense Jacobians: ~1 s/step at N = 20
+                   check_tol=1e-10),
         "P2": dict(save_dt=0.1, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=6.25e-5,
-                   genalpha=[4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4], midpoint=[1e-3, 5e-4, 2.5e-4]),
+                   genalpha=[4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4], midpoint=[1e-3, 5e-4, 2.5e-4],
+                   diffrax_tsit5=[1e-6, 1e-8, 1e-10], diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5]},  # dense Jacobians: ~1 s/step at N = 20
+                   check_tol=1e-10),
         "G1": dict(save_dt=0.2, n_saves=5, Ns=[10, 20], ref_N=40, ref_dt=6.25e-4,
-                   genalpha=[0.05, 0.02, 0.01, 0.005], midpoint=[]),
+                   genalpha=[0.05, 0.02, 0.01, 0.005], midpoint=[], diffrax_tsit5=[],
+                   diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5], 20: [1e-4]}, check_tol=None),
     }
+
+
+_DX_COMPILED = {}
+
+
+def run_diffrax(case, solver, n, tol, save_dt, n_saves):
+    """One diffrax run (rtol = atol = tol); compiled once per (case structure, solver, N)."""
+    scene, c = jb.case_scene(case, n)
+    T = save_dt * n_saves
+    ts = save_dt * np.arange(1, n_saves + 1)
+
+    def fn(args):
+        sc, tl = args
+        sol = jb.simulate_diffrax(sc, t1=T, ts=ts, solver=solver, rtol=tl, atol=tl, max_steps=400_000, throw=False)
+        return sol.tip, sol.success, sol.num_steps, sol.num_accepted_steps, sol.num_rejected_steps, sol.mean_dt
+
+    key = (scene.field is not None, solver, n, T, n_saves)
+    arg = (scene, jnp.asarray(tol))
+    if key not in _DX_COMPILED:
+        compile_s, wall, out, compiled = compile_and_time(fn, arg, repeat=1)
+        _DX_COMPILED[key] = compiled
+    else:
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(_DX_COMPILED[key](arg))
+        wall, compile_s = time.perf_counter() - t0, 0.0
+    tips, ok, ns, na, nr, mdt = out
+    return dict(case=case, method=f"diffrax_{solver}", n_elements=n, dt=float(mdt), tolerance=tol, wall_s=wall,
+                compile_s=compile_s, converged=bool(ok), num_steps=int(ns), num_accepted_steps=int(na),
+                num_rejected_steps=int(nr), tip=np.asarray(tips).tolist(), length_m=float(c["length_m"]))
+
+
+def _per_n(spec, n):
+    return spec.get(n, []) if isinstance(spec, dict) else spec
 
 
 def explicit_dt(case, n, save_dt):
@@ -111,11 +168,13 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=str(RESULTS / "work_precision.json"))
-    ap.add_argument("--cases", default="P1,P2,G1")
+    ap.add_argument("--cases", default=None, help="default: P1,P2,G1 (--quick: P1,G1)")
     a = ap.parse_args()
+    cases = (a.cases or ("P1,G1" if a.quick else "P1,P2,G1")).split(",")
     G = grid(a.quick)
     records = []
-    for case in a.cases.split(","):
+    t_start = time.perf_counter()
+    for case in cases:
         g = G[case]
         ref = run(case, "genalpha", g["ref_N"], g["ref_dt"], g["save_dt"], g["n_saves"], rho_inf=0.9)
         ref2 = run(case, "genalpha", g["ref_N"], 2 * g["ref_dt"], g["save_dt"], g["n_saves"], rho_inf=0.9)
@@ -126,6 +185,16 @@ def main():
                    note="genalpha rho_inf=0.9; time error estimated by Richardson vs 2*dt; mesh = finest of grid")
         records.append(ref)
         print(f"[{case}] reference N={g['ref_N']} dt={g['ref_dt']:.3g}: est. error {ref_err:.2e} ℓ", flush=True)
+        if g.get("check_tol"):
+            chk = run_diffrax(case, "tsit5", g["ref_N"], g["check_tol"], g["save_dt"], g["n_saves"])
+            gap = float(np.max(np.linalg.norm(np.asarray(chk["tip"]) - tref, axis=-1)) / L) if chk["converged"] else float("nan")
+            chk.update(method="reference_check", error=gap, gap_to_reference=gap, reference_error_estimate=ref_err,
+                       note="diffrax Tsit5 on the reference mesh at rtol = atol = tolerance: independent check of the "
+                            "reference's time error (same semi-discrete ODE)")
+            records.append(chk)
+            print(f"[{case}] reference check: diffrax tsit5 tol={g['check_tol']:g} on N={g['ref_N']}: "
+                  f"|tip − ref|/ℓ = {gap:.2e} (reference's own estimate {ref_err:.2e}); "
+                  f"wall={chk['wall_s']:.3g}s compile={chk['compile_s']:.3g}s steps={chk['num_steps']}", flush=True)
         for n in g["Ns"]:
             todo = [("genalpha", dt, dict(rho_inf=0.8)) for dt in g["genalpha"]]
             todo += [("midpoint", dt, {}) for dt in g["midpoint"]]
@@ -146,7 +215,27 @@ def main():
                 records.append(r)
                 print(f"[{case}] {method:9s} N={n:3d} dt={dt:.3g} wall={r['wall_s']:.3g}s compile={r['compile_s']:.3g}s "
                       f"err={r['error']:.2e} conv={r['converged']} it={r['max_newton_iterations']}", flush=True)
-    records += pyelastica_records(G, a.cases.split(","), {r["case"]: r for r in records if r["method"] == "reference"})
+            for solver in ("tsit5", "kvaerno5"):
+                for tol in _per_n(g[f"diffrax_{solver}"], n):
+                    r = run_diffrax(case, solver, n, tol, g["save_dt"], g["n_saves"])
+                    tip = np.asarray(r["tip"])
+                    r["error"] = float(np.max(np.linalg.norm(tip - tref, axis=-1)) / L) if r["converged"] else float("nan")
+                    r["reference_error_estimate"] = ref_err
+                    records.append(r)
+                    print(f"[{case}] {r['method']:16s} N={n:3d} tol={tol:.0e} mean dt={r['dt']:.3g} wall={r['wall_s']:.3g}s "
+                          f"compile={r['compile_s']:.3g}s err={r['error']:.2e} steps={r['num_accepted_steps']}+"
+                          f"{r['num_rejected_steps']} rejected conv={r['converged']}", flush=True)
+    for case in cases:  # every method's error against the independent diffrax check as well
+        chk = [r for r in records if r["case"] == case and r["method"] == "reference_check" and r["converged"]]
+        if chk:
+            tc = np.asarray(chk[0]["tip"])
+            L = chk[0]["length_m"]
+            for r in records:
+                if r["case"] == case and r["method"] != "reference_check":
+                    tip = np.asarray(r["tip"])
+                    r["error_vs_diffrax_check"] = float(np.max(np.linalg.norm(tip - tc[: len(tip)], axis=-1)) / L)
+    records += pyelastica_records(G, cases, {r["case"]: r for r in records if r["method"] == "reference"})
+    print(f"total wall time {time.perf_counter() - t_start:.0f} s")
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(records, indent=1))
     summarize(records)
@@ -165,14 +254,15 @@ def pyelastica_records(G, cases, refs):
 
 def summarize(records):
     for case in sorted({r["case"] for r in records}):
-        rs = [r for r in records if r["case"] == case and r["method"] != "reference" and np.isfinite(r["error"])]
+        rs = [r for r in records if r["case"] == case and r["method"] not in ("reference", "reference_check") and np.isfinite(r["error"])]
         for tol in (1e-3, 1e-2):
             ok = [r for r in rs if r["error"] <= tol]
             best = {}
             for r in ok:
                 if r["method"] not in best or r["wall_s"] < best[r["method"]]["wall_s"]:
                     best[r["method"]] = r
-            s = ", ".join(f"{m}: {b['wall_s']:.3g}s (N={b['n_elements']}, dt={b['dt']:.3g})" for m, b in sorted(best.items()))
+            s = ", ".join(f"{m}: {b['wall_s']:.3g}s (N={b['n_elements']}, dt={b['dt']:.3g}"
+                          + (f", tol={b['tolerance']:.0e})" if b.get("tolerance") else ")") for m, b in sorted(best.items()))
             print(f"[{case}] fastest at error ≤ {tol:g}ℓ: {s or 'none'}")
         stable = [r["dt"] for r in rs if r["method"] == "genalpha"]
         if stable:
@@ -191,12 +281,13 @@ def plot(records, path):
     fig, axs = plt.subplots(1, len(cases), figsize=(5 * len(cases), 4))
     axs = np.atleast_1d(axs)
     for ax, case in zip(axs, cases):
-        for m in ("genalpha", "midpoint", "explicit", "pyelastica"):
+        for m in ("genalpha", "midpoint", "explicit", "diffrax_tsit5", "diffrax_kvaerno5", "pyelastica"):
             for n in sorted({r["n_elements"] for r in records if r["case"] == case}):
                 rs = [r for r in records if r["case"] == case and r["method"] == m and r["n_elements"] == n and np.isfinite(r["error"])]
                 if rs:
                     rs.sort(key=lambda r: r["wall_s"])
-                    ax.loglog([r["wall_s"] for r in rs], [max(r["error"], 1e-12) for r in rs], "o-", label=f"{m} N={n}")
+                    ax.loglog([r["wall_s"] for r in rs], [max(r["error"], 1e-12) for r in rs],
+                              "s--" if m.startswith("diffrax") else "o-", label=f"{m} N={n}")
         ax.set_title(case); ax.set_xlabel("wall time (s)"); ax.set_ylabel("max tip error / ℓ"); ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout(); fig.savefig(path, dpi=120)
