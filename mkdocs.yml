@@ -12,3 +12,4 @@ nav:
       - Stiffness profile: tutorials/design_stiffness.md
       - Magnetisation profile: tutorials/design_magnetisation.md
       - Material identification: tutorials/identify_material.md
+      - Multi-start search (64 designs, one call): tutorials/multistart_search.md

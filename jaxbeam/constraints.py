@@ -148,6 +148,8 @@ def check_constraint(scene, state, rtol=1e-8):
     constrained scene; raises ``ValueError`` with the size of the violation and a remedy."""
     if getattr(scene, "constraint", None) is None:
         return
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((scene.rod, state))):
+        return  # traced (under jit/grad): nothing concrete to check
     rod = scene.rod
     g = np.max(np.abs(np.asarray(constraint_violation(rod, state.phi, state.R))))
     if not g <= rtol:
