@@ -18,6 +18,17 @@ reference's own Richardson estimate ``reference_error_estimate``.
 Every record also carries ``error_vs_diffrax_check`` (its tip error against that diffrax run, on
 the reference mesh) where the check exists.
 
+PyElastica (the ``bench`` extra; model in ``benchmarks/pyelastica_peer.py``: its own
+discretisation and PositionVerlet, shear entries set to k·G·A, G = E/(2(1+ν)), P2's magnetic
+torque as a material-frame forcing) runs in the same process on P1 and P2: per element count a
+bisection for its largest stable step (records "pyelastica_stability"), then runs at 1, 1/2 and
+1/4 of it (records "pyelastica", errors against the same reference). Without PyElastica a
+"pyelastica_skipped" record holds the reason. A "targets" record per case holds the speed ratio
+PyElastica/jaxbeam at 1e-3ℓ and 1e-2ℓ (fastest of each reaching the error, or PyElastica's finest
+run when none of its runs does), the largest generalized-α step of the grid over PyElastica's
+largest stable step, and PyElastica's error against the reference by element count.
+``--pyelastica-ns 10,20,40`` sets its element counts, ``--no-pyelastica`` skips it.
+
 ``--quick`` is a smoke run (P1 and G1 at N = 10 only, the reference on the same mesh, so mesh
 error is not part of its errors; Kvaerno5 on G1 only; methods compiled once where the cases
 share a structure).
@@ -101,7 +112,8 @@ def grid(quick):
         return {
             "P1": dict(save_dt=0.1, n_saves=5, Ns=[10], ref_N=10, ref_dt=6.25e-5,
                        genalpha=[2e-3, 1e-3], midpoint=[1e-3],
-                       diffrax_tsit5=[1e-6, 1e-9], diffrax_kvaerno5=[], check_tol=1e-10),
+                       diffrax_tsit5=[1e-6, 1e-9], diffrax_kvaerno5=[], check_tol=1e-10,
+                       pyelastica={10: [1, 0.5]}),
             "P2": dict(save_dt=0.1, n_saves=5, Ns=[10], ref_N=10, ref_dt=6.25e-5,
                        genalpha=[2e-3, 1e-3], midpoint=[1e-3],
                        diffrax_tsit5=[1e-6, 1e-9], diffrax_kvaerno5=[], check_tol=1e-10),
@@ -113,11 +125,14 @@ def grid(quick):
         "P1": dict(save_dt=0.1, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=6.25e-5,
                    genalpha=[4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4], midpoint=[1e-3, 5e-4, 2.5e-4],
                    diffrax_tsit5=[1e-6, 1e-8, 1e-10], diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5]},  # dense Jacobians: ~1 s/step at N = 20
-                   check_tol=1e-10),
+                   check_tol=1e-10,
+                   # PyElastica: {N: fractions of its largest stable step}
+                   pyelastica={10: [1, 0.5, 0.25], 20: [1, 0.5, 0.25], 40: [1, 0.5, 0.25], 80: [1, 0.5], 160: [1]}),
         "P2": dict(save_dt=0.1, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=6.25e-5,
                    genalpha=[4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4], midpoint=[1e-3, 5e-4, 2.5e-4],
                    diffrax_tsit5=[1e-6, 1e-8, 1e-10], diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5]},  # dense Jacobians: ~1 s/step at N = 20
-                   check_tol=1e-10),
+                   check_tol=1e-10,
+                   pyelastica={10: [1, 0.5, 0.25], 20: [1, 0.5, 0.25], 40: [1, 0.5, 0.25], 80: [1, 0.5], 160: [1]}),
         "G1": dict(save_dt=0.2, n_saves=5, Ns=[10, 20], ref_N=40, ref_dt=6.25e-4,
                    genalpha=[0.05, 0.02, 0.01, 0.005], midpoint=[], diffrax_tsit5=[],
                    diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5], 20: [1e-4]}, check_tol=None),
@@ -169,9 +184,16 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=str(RESULTS / "work_precision.json"))
     ap.add_argument("--cases", default=None, help="default: P1,P2,G1 (--quick: P1,G1)")
+    ap.add_argument("--no-pyelastica", action="store_true", help="skip the PyElastica peer runs")
+    ap.add_argument("--pyelastica-ns", default=None,
+                    help="PyElastica element counts, e.g. 10,20,40 (default: the grid's; fractions 1, 1/2, 1/4 of its stable step)")
     a = ap.parse_args()
     cases = (a.cases or ("P1,G1" if a.quick else "P1,P2,G1")).split(",")
     G = grid(a.quick)
+    if a.pyelastica_ns:
+        for g in G.values():
+            if "pyelastica" in g:
+                g["pyelastica"] = {int(n): [1, 0.5, 0.25] for n in a.pyelastica_ns.split(",")}
     records = []
     t_start = time.perf_counter()
     for case in cases:
@@ -225,16 +247,21 @@ def main():
                     print(f"[{case}] {r['method']:16s} N={n:3d} tol={tol:.0e} mean dt={r['dt']:.3g} wall={r['wall_s']:.3g}s "
                           f"compile={r['compile_s']:.3g}s err={r['error']:.2e} steps={r['num_accepted_steps']}+"
                           f"{r['num_rejected_steps']} rejected conv={r['converged']}", flush=True)
+    if a.no_pyelastica:
+        records.append(dict(case=",".join(cases), method="pyelastica_skipped", n_elements=0, dt=None, wall_s=None,
+                            compile_s=None, error=float("nan"), tip=[], reason="--no-pyelastica"))
+    else:
+        records += pyelastica_records(G, cases, {r["case"]: r for r in records if r["method"] == "reference"})
     for case in cases:  # every method's error against the independent diffrax check as well
         chk = [r for r in records if r["case"] == case and r["method"] == "reference_check" and r["converged"]]
         if chk:
             tc = np.asarray(chk[0]["tip"])
             L = chk[0]["length_m"]
             for r in records:
-                if r["case"] == case and r["method"] != "reference_check":
+                if r["case"] == case and r["method"] not in _META - {"reference"}:
                     tip = np.asarray(r["tip"])
                     r["error_vs_diffrax_check"] = float(np.max(np.linalg.norm(tip - tc[: len(tip)], axis=-1)) / L)
-    records += pyelastica_records(G, cases, {r["case"]: r for r in records if r["method"] == "reference"})
+    records += [targets(records, case) for case in cases if any(r["case"] == case and r["method"] == "pyelastica" for r in records)]
     print(f"total wall time {time.perf_counter() - t_start:.0f} s")
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(records, indent=1))
@@ -242,19 +269,117 @@ def main():
     plot(records, Path(a.json).with_suffix(".png"))
 
 
+_META = {"reference", "reference_check", "pyelastica_stability", "pyelastica_skipped", "targets"}
+_JAXBEAM = ("genalpha", "midpoint", "explicit", "diffrax_tsit5", "diffrax_kvaerno5")
+
+
 def pyelastica_records(G, cases, refs):
+    """PyElastica (benchmarks/pyelastica_peer.py) on the cases whose grid has a ``pyelastica`` entry
+    {N: fractions of its largest stable step}: per N a bisection for the largest stable step
+    (record "pyelastica_stability" with the trials), then runs at the listed fractions of it
+    (records "pyelastica", error against the same reference as the jaxbeam records). compile_s of
+    every record is the one-off numba warm-up (a tiny run before all timed ones)."""
     try:
         import elastica  # noqa: F401
-    except ImportError:
+
+        import pyelastica_peer as pe
+    except ImportError as e:
         print("PyElastica not installed (pip install 'jaxbeam[bench]' / pip install pyelastica): skipping it.")
-        return []
-    print("PyElastica comparison not implemented in this version: skipping it.")
-    return []
+        return [dict(case=",".join(cases), method="pyelastica_skipped", n_elements=0, dt=None, wall_s=None, compile_s=None,
+                     error=float("nan"), tip=[], reason=f"import failed: {e}")]
+    out = []
+    warm = None
+    for case in cases:
+        g = G[case]
+        spec = g.get("pyelastica")
+        if not spec or case not in refs:
+            continue
+        if warm is None:
+            warm = pe.numba_warmup()
+            print(f"[pyelastica] numba warm-up (compile / cache load): {warm:.2f} s", flush=True)
+        ref = refs[case]
+        L = ref["length_m"]
+        tref = np.asarray(ref["tip"])
+        prev = None
+        for n in sorted(spec):
+            lo, hi = (prev / 4, prev * 1.5) if prev else (1e-6, 1e-3)
+            dt_s, dt_u, trials = pe.largest_stable_dt(case, n, g["save_dt"], g["n_saves"], dt_lo=lo, dt_hi=hi)
+            prev = dt_s
+            out.append(dict(case=case, method="pyelastica_stability", n_elements=n, dt=dt_s, dt_unstable=dt_u, wall_s=None,
+                            compile_s=None, error=float("nan"), tip=[],
+                            trials=[dict(dt=t, stable=bool(st), wall_s=w) for t, st, w in trials],
+                            note="bisection in log dt over steps dividing the output interval; unstable = non-finite or tip beyond 2ℓ"))
+            print(f"[{case}] pyelastica N={n:3d}: largest stable dt {dt_s:.4g} s (unstable at {dt_u:.4g} s; {len(trials)} trials)", flush=True)
+            for f in spec[n]:
+                dt = dt_s * f
+                r = pe.run_case(case, n, dt, g["save_dt"], g["n_saves"])
+                tip = np.asarray(r["tip"])
+                err = float(np.max(np.linalg.norm(tip - tref, axis=-1)) / L) if r["stable"] else float("nan")
+                rec = dict(case=case, method="pyelastica", n_elements=n, dt=r["dt"], tolerance=None, wall_s=r["wall_s"],
+                           compile_s=warm, compile_shared=True, setup_s=r["setup_s"], converged=bool(r["stable"]),
+                           stable_dt_fraction=f, n_steps=r["n_steps"], error=err, tip=tip.tolist(), length_m=L,
+                           reference_error_estimate=ref.get("reference_error_estimate"),
+                           stiffness=dict(kGA=r["kGA"], EA=r["EA"], EI=r["EI"], GJ=r["GJ"]),
+                           note="PyElastica PositionVerlet, shear entries set to k*G*A, G = E/(2(1+nu)); wall_s = integrate calls")
+                out.append(rec)
+                print(f"[{case}] pyelastica N={n:3d} dt={r['dt']:.4g} ({f:g}×stable) wall={r['wall_s']:.3g}s "
+                      f"err={err:.2e} stable={r['stable']}", flush=True)
+    return out
+
+
+def targets(records, case):
+    """Issue targets on ``case`` from the records of this run: speed ratio against PyElastica at
+    1e-3ℓ and 1e-2ℓ, step ratio generalized-α / PyElastica, and PyElastica's converged gap."""
+    rs = [r for r in records if r["case"] == case and np.isfinite(r.get("error", np.nan))]
+    jb_ = [r for r in rs if r["method"] in _JAXBEAM]
+    pe_ = [r for r in rs if r["method"] == "pyelastica"]
+    t = dict(case=case, method="targets", n_elements=0, dt=None, wall_s=None, compile_s=None, error=float("nan"), tip=[])
+
+    def brief(r):
+        return None if r is None else dict(method=r["method"], n_elements=r["n_elements"], dt=r["dt"],
+                                           tolerance=r.get("tolerance"), wall_s=r["wall_s"], error=r["error"])
+
+    finest = max(pe_, key=lambda r: (r["n_elements"], -r["dt"])) if pe_ else None
+    for tol in (1e-3, 1e-2):
+        jb_ok = [r for r in jb_ if r["error"] <= tol]
+        pe_ok = [r for r in pe_ if r["error"] <= tol]
+        jb_best = min(jb_ok, key=lambda r: r["wall_s"]) if jb_ok else None
+        pe_best = min(pe_ok, key=lambda r: r["wall_s"]) if pe_ok else None
+        pe_cmp = pe_best or finest
+        ratio = pe_cmp["wall_s"] / jb_best["wall_s"] if (jb_best and pe_cmp) else float("nan")
+        t[f"speed_at_{tol:g}"] = dict(jaxbeam_fastest=brief(jb_best), pyelastica_fastest=brief(pe_best),
+                                      pyelastica_reaches=pe_best is not None, pyelastica_compared=brief(pe_cmp),
+                                      wall_ratio_pyelastica_over_jaxbeam=ratio)
+        print(f"[{case}] target at {tol:g}ℓ: jaxbeam fastest {brief(jb_best)}; PyElastica "
+              + (f"fastest {brief(pe_best)}" if pe_best else f"does not reach it, finest run {brief(finest)}")
+              + f" → wall ratio PyElastica/jaxbeam = {ratio:.3g}")
+    ga = [r for r in jb_ if r["method"] == "genalpha" and r.get("converged", True)]
+    st = [r for r in records if r["case"] == case and r["method"] == "pyelastica_stability"]
+    if ga and st:
+        ga_dt = max(r["dt"] for r in ga)
+        pe_dt = max(r["dt"] for r in st)
+        t["step_ratio"] = dict(genalpha_largest_stable_dt_tried=ga_dt, pyelastica_largest_stable_dt=pe_dt,
+                               pyelastica_stable_dt_by_n={str(r["n_elements"]): r["dt"] for r in st},
+                               ratio=ga_dt / pe_dt,
+                               note="genalpha: largest step of the grid that ran (not a bisection, so a lower bound); "
+                                    "PyElastica: largest over its element counts")
+        print(f"[{case}] step ratio: generalized-α {ga_dt:.3g} s (largest tried, stable) / PyElastica {pe_dt:.3g} s = {ga_dt / pe_dt:.3g}")
+    if finest:
+        by_n = {}
+        for r in pe_:
+            if r["n_elements"] not in by_n or r["dt"] < by_n[r["n_elements"]]["dt"]:
+                by_n[r["n_elements"]] = r
+        t["pyelastica_gap"] = dict(finest=brief(finest), error_by_n_at_smallest_dt={str(n): r["error"] for n, r in sorted(by_n.items())},
+                                   note="max over output times of |tip_PyElastica - tip_reference| / ℓ; the reference is "
+                                        "jaxbeam's converged generalized-α run")
+        print(f"[{case}] PyElastica vs jaxbeam reference, by N at its smallest step: "
+              + ", ".join(f"N={n}: {r['error']:.2e}" for n, r in sorted(by_n.items())))
+    return t
 
 
 def summarize(records):
     for case in sorted({r["case"] for r in records}):
-        rs = [r for r in records if r["case"] == case and r["method"] not in ("reference", "reference_check") and np.isfinite(r["error"])]
+        rs = [r for r in records if r["case"] == case and r["method"] not in _META and np.isfinite(r["error"])]
         for tol in (1e-3, 1e-2):
             ok = [r for r in rs if r["error"] <= tol]
             best = {}
@@ -277,6 +402,7 @@ def plot(records, path):
     except ImportError:
         print("matplotlib missing: no plot")
         return
+    records = [r for r in records if r["method"] not in _META]
     cases = sorted({r["case"] for r in records})
     fig, axs = plt.subplots(1, len(cases), figsize=(5 * len(cases), 4))
     axs = np.atleast_1d(axs)
