@@ -4,8 +4,13 @@ float32-vs-float64 tip difference (P1, and G1 with the explicit integrator over 
 
     python benchmarks/throughput.py [--quick] [--json PATH] [--devices 1,2,4] [--batches 1,10,...]
 
-Each device count runs in its own subprocess with ``XLA_FLAGS=--xla_force_host_platform_device_count=K``
-(virtual CPU devices: threads of this machine's cores, so more devices than cores cannot help).
+Each (device count, batch size) configuration runs in its own subprocess with
+``XLA_FLAGS=--xla_force_host_platform_device_count=K`` (virtual CPU devices: threads of this
+machine's cores, so more devices than cores cannot help) and its own ``--timeout``: a configuration
+that does not finish is killed, named in the JSON's ``errors`` (with the Python stack the worker
+dumped shortly before the deadline) and the others still run. The float32-vs-float64 runs (G1 and
+a long P1 horizon) run on one device, one subprocess per batch size. The load average
+(``os.getloadavg``) before and after the run is recorded, since other processes may share the CPU.
 Rollouts: case P1 at N = 20 elements, explicit LGVI, dt = 2e-5 s, one tip saved at the end;
 the samples of a batch differ (gravity scaled by 1 + 0.2·i/B) so nothing is shared. Timings are
 the best of up to 3 runs of the compiled program (compile time recorded separately); memory per
@@ -77,7 +82,8 @@ def worker(args):
             rec.update(wall_s=best, rollouts_per_s=B / best, element_steps_per_s=B * N_ELEM * steps / best)
         return rec, np.asarray(tip, np.float64) / length
 
-    for B in args.batches:
+    B = args.batch
+    if args.job == "p1":  # timed throughput at this batch size
         for dtype in (jnp.float32, jnp.float64):
             rec, tip = run("P1", dtype, B, args.steps, DT, True)
             out["records"].append(rec)
@@ -85,21 +91,21 @@ def worker(args):
             Path(args.out).write_text(json.dumps(out))  # partial results survive a hang
             print(json.dumps({k: rec[k] for k in ("devices", "batch", "dtype", "element_steps_per_s", "compile_s")}),
                   file=sys.stderr, flush=True)
-    if args.precision:  # G1, explicit, short horizon, at the same batch sizes (one device count suffices)
+    elif args.job == "g1":  # G1, explicit, short horizon (precision only, untimed)
         g1, _ = jb.case_scene("G1", N_ELEM)
         dt_g1 = 0.9 * float(jb.explicit_stability_limit(g1).dt_max)
-        for B in args.batches:
-            for dtype in (jnp.float32, jnp.float64):
-                rec, tip = run("G1", dtype, B, args.g1_steps, dt_g1, False)
-                out["records"].append(rec)
-                out["tips"][f"G1/{B}/{rec['dtype']}"] = tip.tolist()
-        # one longer P1 horizon where float32 round-off has time to accumulate
-        B = args.batches[min(1, len(args.batches) - 1)]
         for dtype in (jnp.float32, jnp.float64):
-            rec, tip = run("P1", dtype, B, args.long_steps, DT, False)
+            rec, tip = run("G1", dtype, B, args.steps, dt_g1, False)
+            out["records"].append(rec)
+            out["tips"][f"G1/{B}/{rec['dtype']}"] = tip.tolist()
+    elif args.job == "p1_long":  # one longer P1 horizon where float32 round-off has time to accumulate
+        for dtype in (jnp.float32, jnp.float64):
+            rec, tip = run("P1", dtype, B, args.steps, DT, False)
             rec["case"] = "P1_long"
             out["records"].append(rec)
             out["tips"][f"P1_long/{B}/{rec['dtype']}"] = tip.tolist()
+    else:
+        raise ValueError(f"job must be p1, g1 or p1_long, got {args.job!r}")
     Path(args.out).write_text(json.dumps(out))
 
 
@@ -115,11 +121,15 @@ def main():
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--g1-steps", type=int, default=None)
     ap.add_argument("--long-steps", type=int, default=None)
-    ap.add_argument("--precision", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument("--timeout", type=float, default=1800, help="seconds per device-count worker")
+    ap.add_argument("--job", default="p1", help=argparse.SUPPRESS)
+    ap.add_argument("--batch", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--timeout", type=float, default=900, help="seconds per (device count, batch) subprocess")
     args = ap.parse_args()
     if args.worker:
-        args.batches = [int(b) for b in args.batches.split(",")]
+        import faulthandler
+
+        # a worker that hangs prints where (Python stack of every thread) shortly before it is killed
+        faulthandler.dump_traceback_later(max(args.timeout - 10.0, 0.5 * args.timeout), exit=False)
         return worker(args)
 
     batches = args.batches or ("1,16,256" if args.quick else "1,10,100,1000,10000")
@@ -130,28 +140,51 @@ def main():
     path.parent.mkdir(parents=True, exist_ok=True)
     print(NOTE)
     t_start = time.perf_counter()
-    runs, errors = [], []
-    for i, k in enumerate(int(d) for d in args.devices.split(",")):
+    load_before = list(os.getloadavg())
+    print(f"load average (1, 5, 15 min) before: {load_before}", flush=True)
+    device_counts = [int(d) for d in args.devices.split(",")]
+    batch_list = [int(b) for b in batches.split(",")]
+    jobs = [("p1", k, b, steps) for k in device_counts for b in batch_list]
+    jobs += [("g1", device_counts[0], b, g1_steps) for b in batch_list]
+    jobs.append(("p1_long", device_counts[0], batch_list[min(1, len(batch_list) - 1)], long_steps))
+    runs, errors, job_log = {}, [], []
+    for job, k, b, n_steps in jobs:
         env = dict(os.environ)
         env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={k}").strip()
         env.setdefault("JAX_PLATFORMS", "cpu")
-        tmp = path.with_suffix(f".dev{k}.tmp.json")
-        cmd = [sys.executable, __file__, "--worker", "--out", str(tmp), "--batches", batches, "--steps", str(steps),
-               "--g1-steps", str(g1_steps), "--long-steps", str(long_steps)] + (["--precision"] if i == 0 else [])
+        tmp = path.with_suffix(f".{job}.dev{k}.b{b}.tmp.json")
+        cmd = [sys.executable, __file__, "--worker", "--out", str(tmp), "--job", job, "--batch", str(b),
+               "--steps", str(n_steps), "--timeout", str(args.timeout)]
+        tag = f"{job} devices={k} batch={b} steps={n_steps}"
+        t0 = time.perf_counter()
         try:
-            subprocess.run(cmd, env=env, check=True, timeout=args.timeout)
-        except subprocess.TimeoutExpired:  # seen once: an XLA CPU multi-device run that never finished
-            print(f"devices={k}: worker timed out after {args.timeout} s; keeping its partial results")
-            errors.append(f"devices={k}: worker timed out after {args.timeout} s (partial results kept)")
+            proc = subprocess.run(cmd, env=env, timeout=args.timeout, stderr=subprocess.PIPE, text=True)
+            sys.stderr.write(proc.stderr)
+            if proc.returncode != 0:
+                errors.append(f"{tag}: worker exited with {proc.returncode}: {proc.stderr.strip()[-2000:]}")
+        except subprocess.TimeoutExpired as exc:  # seen once: an XLA CPU multi-device run that never finished
+            err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else (exc.stderr or "")
+            sys.stderr.write(err)
+            print(f"{tag}: worker timed out after {args.timeout} s and was killed; keeping its partial results")
+            errors.append(f"{tag}: timed out after {args.timeout} s, killed (partial results kept); "
+                          f"load average {list(os.getloadavg())}; worker stderr tail: {err.strip()[-3000:]}")
+        job_log.append({"job": job, "devices": k, "batch": b, "steps": n_steps,
+                        "subprocess_wall_s": time.perf_counter() - t0, "load_average_after": list(os.getloadavg())})
+        print(f"{tag}: {job_log[-1]['subprocess_wall_s']:.0f} s, load {job_log[-1]['load_average_after']}", flush=True)
         if tmp.exists():
-            runs.append(json.loads(tmp.read_text()))
+            part = json.loads(tmp.read_text())
             tmp.unlink()
+            r = runs.setdefault(k, {"devices": k, "records": [], "tips": {}})
+            r["records"] += part["records"]
+            r["tips"].update(part["tips"])
+    runs = [runs[k] for k in device_counts if k in runs]
+    load_after = list(os.getloadavg())
 
     import numpy as np
 
     records = [r for run in runs for r in run["records"]]
     precision = []
-    tips = runs[0]["tips"]
+    tips = runs[0]["tips"] if runs else {}
     for key in sorted({k.rsplit("/", 1)[0] for k in tips if k.rsplit("/", 1)[0] + "/float64" in tips and k.rsplit("/", 1)[0] + "/float32" in tips}, key=lambda s: (s.split("/")[0], int(s.split("/")[1]))):
         a, b = np.asarray(tips[key + "/float32"]), np.asarray(tips[key + "/float64"])
         rec = next(r for r in records if r["devices"] == runs[0]["devices"] and f"{r['case']}/{r['batch']}" == key)
@@ -164,7 +197,12 @@ def main():
                for r in runs[1:] for k in r["tips"] if k.endswith("float64") and k in runs[0]["tips"])
     result = {"benchmark": "throughput", "note": NOTE, "machine": platform.processor() or platform.machine(),
               "cpu_count": os.cpu_count(), "quick": args.quick, "n_elements": N_ELEM, "dt": DT,
-              "wall_s": time.perf_counter() - t_start, "errors": errors, "sharded_equals_single_device_float64": bool(same),
+              "wall_s": time.perf_counter() - t_start,
+              "steps": steps, "g1_steps": g1_steps, "long_steps": long_steps, "timeout_s_per_config": args.timeout,
+              "command": " ".join(["python", "benchmarks/throughput.py"] + sys.argv[1:]),
+              "load_average_1_5_15_min": {"before": load_before, "after": load_after,
+                                          "note": "os.getloadavg() on a machine shared with other processes"},
+              "errors": errors, "jobs": job_log, "sharded_equals_single_device_float64": bool(same),
               "records": records, "float32_vs_float64": precision}
     path.write_text(json.dumps(result, indent=1))
 
@@ -178,6 +216,9 @@ def main():
         print(f"  {p['case']:>8} B={p['batch']:<6} {p['steps']} steps ({p['horizon_s']:.3g} s): "
               f"{p['max_tip_diff_over_length']:.2e} (deflection/length {p['max_tip_deflection_over_length']:.2e})")
     print(f"sharded float64 tips equal single-device tips (rtol 1e-12): {same}")
+    print(f"load average before {load_before}, after {load_after}")
+    for e in errors:
+        print("ERROR:", e.splitlines()[0])
     print(NOTE)
     _plot(result, path.with_suffix(".png"))
     print(f"wrote {path} and {path.with_suffix('.png')} in {result['wall_s']:.0f} s")
