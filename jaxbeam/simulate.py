@@ -226,10 +226,14 @@ def _raise_on_failure(sol, scene, integrator):
         )
     if int(unconv) >= 0 and (int(bad) < 0 or int(unconv) <= int(bad)):
         k = int(unconv)
+        if type(integrator).__name__ == "ExplicitLGVI":
+            remedy = "reduce dt (the rotation per step must stay below a half turn)"
+        else:
+            remedy = ("reduce dt, or raise max_iter; in float32 loosen the Newton tolerances "
+                      "(e.g. rtol=1e-4, atol=1e-6: the float64 defaults lie below float32 round-off)")
         raise SimulationError(
             f"{type(integrator).__name__}: solve did not converge at step {k} (t = {t0 + k * dt:.6g} s). "
-            "Remedy: reduce dt (rotation per step must stay below a half turn for the explicit "
-            "integrator), or raise max_iter; throw=False returns the partial Solution."
+            f"Remedy: {remedy}; throw=False returns the partial Solution."
         )
     if int(bad) >= 0:
         k = int(bad)
