@@ -19,6 +19,18 @@ import numpy as np
 __all__ = ["newton_small", "newton_block", "NewtonStats"]
 
 
+def _solve_small(J, r):
+    """``J⁻¹ r``; closed form (adjugate / determinant) for 3×3 systems — the per-node Cayley
+    solves, vmapped over nodes and batch — so no LAPACK call is emitted there (batched LAPACK
+    getrf from several virtual CPU devices was seen to deadlock XLA's CPU runtime)."""
+    if J.shape == (3, 3):
+        a, b, c = J[0], J[1], J[2]
+        adjT = jnp.stack([jnp.cross(b, c), jnp.cross(c, a), jnp.cross(a, b)], -1)  # adj(J) = [b×c, c×a, a×b]ᵀᵀ
+        det = jnp.dot(a, jnp.cross(b, c))
+        return adjT @ r / det
+    return jnp.linalg.solve(J, r)
+
+
 def _iterate(residual, x0, args, rtol, max_iter):
     scale = jnp.maximum(jnp.max(jnp.abs(residual(jnp.zeros_like(x0), args))), jnp.finfo(x0.dtype).tiny)
     tol = rtol * scale
@@ -30,7 +42,7 @@ def _iterate(residual, x0, args, rtol, max_iter):
     def body(c):
         x, r, k = c
         J = jax.jacfwd(residual)(x, args)
-        x = x - jnp.linalg.solve(J, r)
+        x = x - _solve_small(J, r)
         return x, residual(x, args), k + 1
 
     x, r, k = jax.lax.while_loop(cond, body, (x0, residual(x0, args), jnp.asarray(0)))
@@ -51,7 +63,7 @@ def _solve_jvp(residual, rtol, max_iter, primals, tangents):
     x, k, rel = _solve(residual, x0, args, rtol, max_iter)
     J = jax.jacfwd(residual)(x, args)
     _, dr = jax.jvp(lambda a: residual(x, a), (args,), (dargs,))
-    dx = -jnp.linalg.solve(J, dr)
+    dx = -_solve_small(J, dr)
     return (x, k, rel), (dx, jnp.zeros_like(k), jnp.zeros_like(rel))
 
 
