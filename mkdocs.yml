@@ -12,4 +12,5 @@ nav:
       - Stiffness profile: tutorials/design_stiffness.md
       - Magnetisation profile: tutorials/design_magnetisation.md
       - Material identification: tutorials/identify_material.md
+      - Inverse statics: tutorials/inverse_statics.md
       - Multi-start search (64 designs, one call): tutorials/multistart_search.md

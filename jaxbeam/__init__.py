@@ -68,7 +68,9 @@ from .stability import (
 from .cases import case_scene as case_scene, cases_dir as cases_dir, load_case as load_case
 from .statics import (
     Modes as Modes,
+    StaticPath as StaticPath,
     StaticResult as StaticResult,
+    arclength_path as arclength_path,
     StaticSolveError as StaticSolveError,
     natural_modes as natural_modes,
     solve_static as solve_static,

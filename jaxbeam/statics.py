@@ -1,34 +1,76 @@
-"""Static equilibria: Newton on (R³ × SO(3))^(N+1) with load continuation, stability and modes.
+"""Static equilibria: Newton on (R³ × SO(3))^(N+1) with load or arc-length continuation, branch
+switching, stability and modes.
 
-The unknowns are increments ``(dφ_j, dθ_j)`` (N+1, 6) about a configuration, retracted as
-``φ + dφ``, ``R exp(hat(dθ))``. The residual is the negative nodal force/torque balance of
-:func:`jaxbeam.applied_forces` (elastic, gravity, field, every load — follower loads and 3D end
-moments included, so it is a residual, not a minimisation and its Jacobian is not symmetric);
-constrained rows are the increments themselves. Force rows are scaled by ``ℓ²/EI`` and torque rows
-by ``ℓ/EI`` (``EI`` the largest bending stiffness), so the tolerance is dimensionless.
+**Residual.** The unknowns are increments ``(dφ_j, dθ_j)`` (N+1, 6) about a configuration,
+retracted as ``φ + dφ``, ``R exp(hat(dθ))``. The residual is the negative nodal force/torque
+balance of :func:`jaxbeam.applied_forces` (elastic, gravity, field, every load — follower loads and
+3D end moments included, so it is a residual, not a minimisation, and its Jacobian is not
+symmetric); constrained rows are the increments themselves. Force rows are scaled by ``ℓ²/EI`` and
+torque rows by ``ℓ/EI`` (``EI`` the largest bending stiffness), so the tolerance is dimensionless
+and the Jacobian on the dimensionless unknowns ``z = (dφ/ℓ, dθ)`` is the dimensionless tangent
+stiffness.
 
-Large loads use a homotopy: the scene's external loads (gravity, field, every load) are multiplied
-by a load factor, or, in a sweep, every floating-point leaf of the scene is interpolated between
-two scenes. The step in the homotopy parameter grows ×1.5 after a converged step and shrinks ×0.5
-after a failed one (``lax.while_loop``, so it works under ``jit``/``vmap``), with a tangent
-predictor. The last solve at the reached parameter is a :func:`newton_block` whose derivatives with
-respect to the scene follow from the implicit function theorem (never through the iterations).
+**Homotopy.** Large loads are reached by continuation in a parameter ``λ ∈ [0, 1]`` that
+interpolates every floating-point leaf between two scenes (the scene with its loads scaled by the
+start and the requested load factor, or two scenes of a sweep). :func:`_continuation` is one
+``lax.while_loop`` whose every pass evaluates the residual, its block-tridiagonal Jacobian and
+``∂r/∂λ`` with a single linearisation (coloured JVPs plus one seed for ``λ``), factors the Jacobian
+once (O(N) block LU) and solves for two right-hand sides: the Newton correction ``a = −J⁻¹r`` and
+the tangent ``b = −J⁻¹ ∂r/∂λ``. The pass then does one of: a position relaxation after a predictor
+(rotations held: removes the stiff stretch/shear residual the predictor leaves, which otherwise
+costs several damped Newton iterations), a Newton correction (full steps capped by a trust region
+on ``max|z|``, damped by a natural-monotonicity test on successive corrections: a residual-norm line
+search stalls on stiff rods, whose stretch rows dominate any residual norm), or the acceptance of a
+converged point followed by the next predictor. Two ways of stepping share that loop:
 
-A dead end moment's body torque ``R_Nᵀ M`` is exact for any rotation; continuation carries the
-configuration through turns beyond π so the unwrapped rotation Σ log λ_j is the one reached.
-Stability and modes use a dense eigendecomposition of the symmetric part of the tangent stiffness
-on the free dofs (fine for N ≲ 200).
+* *load control*: ``λ`` is prescribed per step; tangent predictor ``Δλ·b``; steps grow ×1.5 after
+  easy steps and halve after failures;
+* *pseudo-arc-length* (Riks/Crisfield): ``λ`` is an unknown and each step adds the constraint
+  ``⟨t_z, Δz⟩ + t_λ Δλ = Δs`` with the unit tangent ``t`` of the last point (``⟨·,·⟩`` the mean over
+  nodes). The bordered system ``[J ∂r/∂λ; t_zᵀ t_λ]`` is solved by bordering with the two
+  block-tridiagonal solves above (``dλ = −(g + ⟨t_z, a⟩)/(⟨t_z, b⟩ + t_λ)``, ``dz = a + dλ b``), so
+  the path goes through limit points (folds) where ``J`` is singular and load control jumps.
+
+A converged point whose distance from its predictor exceeds the predictor step (and 0.25 in ``z``)
+is rejected as a branch jump and the step halved. Every factorisation also yields a *stability
+index*: for conservative loads the number of negative eigenvalues of the tangent stiffness (block
+elimination is a congruence, so by Haynsworth's inertia additivity it is the sum over the 6×6
+Schur complements; it sees two eigenvalues crossing together, as the in- and out-of-plane modes
+of a round rod do), otherwise the sign of ``det J``. A step across which the index changes is
+halved until it is shorter than ``10·min_step``: this locates critical points (bifurcations,
+limit points; the first is reported as ``critical_factor``) and redoes steps that jumped past an
+imperfect bifurcation onto the unstable branch, which a predictor–corrector alone does not notice.
+Constrained increments do not enter the configuration, so the Jacobian has no coupling between
+free rows and constrained columns and its free block is the tangent stiffness itself.
+
+**Branch switching.** Newton happily converges to unstable equilibria (a rod in an antiparallel
+field stays straight). With ``branch="stable"``, a converged equilibrium with negative stability
+is left along its critical mode: the continuation is rerun from the start with an imperfection —
+a generalised force ``η·w_j·v_j`` along the critical eigenvector ``v`` of the tangent stiffness
+(``w_j`` the nodal Voronoi weights over ℓ) — which selects the branch bending along ``v``, then
+the imperfection is removed by continuation in ``η`` at the full load. All passes run in one
+compiled loop (a ``lax.scan`` over the three phases).
+
+**Derivatives.** The result is attached to the scene by the implicit function theorem at the
+reached parameter (:func:`_implicit`, using the loop's last Jacobian), never through the
+iterations. A dead end moment's body torque ``R_Nᵀ M`` is exact for any rotation; continuation
+carries the configuration through turns beyond π so the unwrapped rotation Σ log λ_j is the one
+reached. Stability and modes use a dense eigendecomposition of the tangent stiffness on the free
+dofs (fine for N ≲ 200).
 """
 
 from __future__ import annotations
+
+import dataclasses
+import functools
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
-from .boundary import AbstractLoad
+from .blocktri import BlockTridiagonal, _BlockLU, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
+from .boundary import AbstractLoad, DistributedForce, EndForce
 from .energy import applied_forces, internal_forces
 from .fields import AbstractField
 from .lie import exp_so3
@@ -36,9 +78,11 @@ from .scene import RodState, Scene
 
 __all__ = [
     "StaticResult",
+    "StaticPath",
     "StaticSolveError",
     "solve_static",
     "static_sweep",
+    "arclength_path",
     "tangent_stiffness",
     "Modes",
     "natural_modes",
@@ -51,11 +95,19 @@ class StaticSolveError(RuntimeError):
 
 class StaticResult(eqx.Module):
     """Equilibrium ``state`` (velocities zero), internal force ``n`` and moment ``m`` per element
-    (N, 3, material frame), ``converged``, ``iterations`` (Newton iterations over all load
-    steps), ``steps`` (accepted load steps), ``residual`` (final scaled max-norm), ``load_factor``
-    reached (1 = the full scene) and ``stability``: the smallest eigenvalue of the symmetric part
-    of the tangent stiffness on the free dofs, made dimensionless by ``ℓ³/EI`` (positions) and
-    ``ℓ/EI`` (rotations); negative means unstable (NaN when not computed)."""
+    (N, 3, material frame), ``converged``, ``iterations`` (Jacobian evaluations over all steps:
+    Newton corrections and predictor relaxations), ``steps`` (accepted continuation steps),
+    ``residual`` (final scaled max-norm), ``load_factor`` reached (1 = the full scene),
+    ``stability``: the smallest eigenvalue of the symmetric part of the tangent stiffness on the
+    free dofs (the smallest real part of its eigenvalues for follower loads and 3D end moments),
+    made dimensionless by ``ℓ³/EI`` (positions) and ``ℓ/EI`` (rotations) and taken per unit length
+    (relative to the nodal Voronoi weights ``h_j/ℓ``, so it converges with N instead of scaling
+    like 1/N: the minimum over modes of the elastic-plus-load energy over ∫(|dφ/ℓ|² + |dθ|²));
+    negative means unstable (NaN when not computed); ``critical_factor``: the load factor of the first accepted point
+    past which the stability index (the number of negative eigenvalues of the tangent stiffness,
+    or the sign of its determinant for non-conservative loads) had changed: a bifurcation or limit
+    point, located to ``10·min_step`` by load control (NaN if none); ``switched``: whether
+    ``branch="stable"`` left an unstable equilibrium along its critical mode."""
 
     state: RodState
     n: jax.Array
@@ -66,9 +118,41 @@ class StaticResult(eqx.Module):
     residual: jax.Array
     load_factor: jax.Array
     stability: jax.Array
+    critical_factor: jax.Array
+    switched: jax.Array
 
     @property
     def tip(self):
+        """Position of the last node (x = ℓ), (..., 3)."""
+        return self.state.phi[..., -1, :]
+
+
+class StaticPath(eqx.Module):
+    """An equilibrium path from :func:`arclength_path`, ``K`` = ``max_points`` slots of which the
+    first ``n_points`` are filled (the rest repeat the last point with ``valid`` False).
+
+    ``load_factor`` (K,), ``state`` (:class:`RodState` with a leading axis K), ``arc_length``
+    (K,) (dimensionless path length: RMS nodal increments in ℓ and rad, and the load factor),
+    ``load_rate`` (K,) (``dλ/ds`` of the unit tangent: it changes sign at a limit point),
+    ``index`` (K,) (the number of negative eigenvalues of the tangent stiffness for conservative
+    loads, the sign of its determinant otherwise: it changes at bifurcation and limit points),
+    ``iterations`` (K,) (Jacobian evaluations of each step), ``valid`` (K,), ``n_points``, ``completed`` (the path left the load bounds, rather than running out of points
+    or failing) and ``failed`` (the step size fell below ``min_step``)."""
+
+    load_factor: jax.Array
+    state: RodState
+    arc_length: jax.Array
+    load_rate: jax.Array
+    index: jax.Array
+    iterations: jax.Array
+    valid: jax.Array
+    n_points: jax.Array
+    completed: jax.Array
+    failed: jax.Array
+
+    @property
+    def tip(self):
+        """Tip positions along the path, (K, 3)."""
         return self.state.phi[..., -1, :]
 
 
@@ -91,19 +175,27 @@ class _ScaledLoad(AbstractLoad):
 
 
 def scaled_scene(scene: Scene, s) -> Scene:
-    """The scene with gravity, field and every load multiplied by ``s`` (no damping/drag)."""
+    """The scene with gravity, field and every load multiplied by ``s`` (no damping/drag; every
+    other field of the scene is kept)."""
     s = jnp.asarray(s, scene.rod.dtype)
-    return Scene(
-        scene.rod,
-        left=scene.left,
-        right=scene.right,
+    return dataclasses.replace(
+        scene,
         gravity=None if scene.gravity is None else s * jnp.asarray(scene.gravity, scene.rod.dtype),
         field=None if scene.field is None else _ScaledField(scene.field, s),
         loads=tuple(_ScaledLoad(l, s) for l in scene.loads),
+        damping=None,
+        drag=None,
     )
 
 
-# --------------------------------------------------------------------------- residual
+def _check_scene(scene, what):
+    if not isinstance(scene, Scene):
+        raise ValueError(f"scene must be a jaxbeam.Scene; got {type(scene).__name__}")
+    if getattr(scene, "constraint", None) is not None:
+        raise ValueError(f"scene.constraint: {what} does not support constrained (inextensible) scenes yet")
+
+
+# --------------------------------------------------------------------------- residual builder
 def _retract(base, delta):
     phi, R = base
     return phi + delta[:, :3], R @ jax.vmap(exp_so3)(delta[:, 3:])
@@ -115,6 +207,11 @@ def _scales(rod):
     return L, EI
 
 
+def _free6(scene):
+    pf, rf = scene.position_free(), scene.rotation_free()
+    return np.concatenate([np.repeat(pf[:, None], 3, 1), np.repeat(rf[:, None], 3, 1)], 1)
+
+
 def _raw_residual(scene, phi, R, t):
     """Unscaled (−f, −τ) with constrained rows zeroed."""
     f, tau = applied_forces(scene, phi, R, t)
@@ -124,66 +221,37 @@ def _raw_residual(scene, phi, R, t):
 
 
 def _make_residual(static, t):
+    """``residual(delta, base, args)`` of the homotopy, ``args = (pA, pB, lam)`` with
+    ``pX = (scene leaves, imperfection (N+1, 6))`` interpolated linearly in ``lam``; and
+    ``scene_of(args)``. The imperfection is a generalised force in scaled residual units."""
+
+    def interp(args):
+        pA, pB, lam = args
+        return jax.tree.map(lambda a, b: (1 - lam) * a + lam * b, pA, pB)
+
     def scene_of(args):
-        dA, dB, lam = args
-        dyn = jax.tree.map(lambda a, b: (1 - lam) * a + lam * b, dA, dB)
-        return eqx.combine(dyn, static)
+        return eqx.combine(interp(args)[0], static)
 
     def residual(delta, base, args):
-        scene = scene_of(args)
-        phi, R = _retract(base, delta)
+        dyn, imp = interp(args)
+        scene = eqx.combine(dyn, static)
+        free = jnp.asarray(_free6(scene))
+        # constrained increments do not enter the configuration (their rows are δ = 0), so the
+        # Jacobian has no free-row/constrained-column coupling: on the free dofs it is the
+        # tangent stiffness, symmetric after column scaling for conservative loads
+        phi, R = _retract(base, jnp.where(free, delta, 0.0))
         L, EI = _scales(scene.rod)
         f, tau = applied_forces(scene, phi, R, t)
-        pf = jnp.asarray(scene.position_free())[:, None]
-        rf = jnp.asarray(scene.rotation_free())[:, None]
-        rx = jnp.where(pf, -f * (L * L / EI), delta[:, :3])
-        rt = jnp.where(rf, -tau * (L / EI), delta[:, 3:])
-        return jnp.concatenate([rx, rt], -1)
+        r = jnp.concatenate([-f * (L * L / EI), -tau * (L / EI)], -1) - imp
+        return jnp.where(free, r, delta)
 
     return residual, scene_of
 
 
-# --------------------------------------------------------------------------- core solver
-def _homotopy(static, dA, dB, phi0, R0, t, tol, max_iter, max_steps, first_step, min_step, ls_steps):
-    """Continuation from the equilibrium guess (phi0, R0) of scene A (λ=0) to scene B (λ=1)."""
-    residual, scene_of = _make_residual(static, t)
-    dtype = phi0.dtype
-    d0 = jnp.zeros(phi0.shape[:-1] + (6,), dtype)
-    one = jnp.ones((), dtype)
-    sg = jax.lax.stop_gradient
-    dA, dB = sg(dA), sg(dB)
-
-    def newton(base, lam):
-        return _newton(residual, base, (dA, dB, lam), d0, tol, max_iter, ls_steps)
-
-    def tangent(base, lam):
-        J = assemble_block_tridiagonal(lambda d: residual(d, base, (dA, dB, lam)), d0)
-        _, dr = jax.jvp(lambda l: residual(d0, base, (dA, dB, l)), (lam,), (one,))
-        x, ok = block_tridiagonal_solve(J, -dr, rtol=0.0)
-        return jnp.where(ok & jnp.all(jnp.isfinite(x)), x, 0.0)
-
-    base = (phi0, R0)
-
-    def cond(c):
-        base, lam, step, k, it, acc, ok = c
-        return ok & (lam < 1) & (k < max_steps)
-
-    def body(c):
-        base, lam, step, k, it, acc, ok = c
-        lam_try = jnp.minimum(lam + step, one)
-        dl = lam_try - lam
-        pred = _retract(base, dl * tangent(base, lam))
-        new, st = newton(pred, lam_try)
-        good = st.converged
-        base = jax.tree.map(lambda a, b: jnp.where(good, a, b), new, base)
-        lam = jnp.where(good, lam_try, lam)
-        grow = jnp.where(st.iterations <= 6, 1.5, 1.0)
-        step = jnp.where(good, step * grow, 0.5 * step)
-        return base, lam, step, k + 1, it + st.iterations, acc + good, step >= min_step
-
-    init = (base, 0.0 * one, first_step * one, jnp.asarray(0), jnp.asarray(0), jnp.asarray(0), jnp.asarray(True))
-    base, lam, step, k, it, acc, ok = jax.lax.while_loop(cond, body, init)
-    return base, lam, it, acc
+def _zscale(rod, dtype):
+    """Weights taking an increment (dφ, dθ) to the dimensionless z = (dφ/ℓ, dθ)."""
+    L = jax.lax.stop_gradient(rod.length)
+    return jnp.concatenate([jnp.full((3,), 1.0, dtype) / L, jnp.ones((3,), dtype)])
 
 
 def _tol(tol, rod):
@@ -196,144 +264,464 @@ def _tol(tol, rod):
     return jnp.maximum(jnp.asarray(tol, h.dtype), floor)
 
 
-class _Stats(eqx.Module):
-    iterations: jax.Array
-    residual: jax.Array
-    converged: jax.Array
+# --------------------------------------------------------------------------- linear algebra
+def _jacobian(fn, x, lam):
+    """``(r, J, r_λ)`` of ``fn(x, lam)`` (x (n, b), nearest-neighbour coupled) from one
+    linearisation: the block-tridiagonal ``J = ∂r/∂x`` by ``min(n, 3)·b`` coloured JVPs (as
+    :func:`~jaxbeam.blocktri.assemble_block_tridiagonal`) and ``∂r/∂λ`` by one more seed."""
+    n, b = x.shape
+    ncol = min(n, 3)
+    node_in_color = np.arange(n)[None, :] % 3 == np.arange(ncol)[:, None]
+    seeds = node_in_color[:, None, :, None] & np.eye(b, dtype=bool)[None, :, None, :]
+    seeds = np.concatenate([seeds.reshape(ncol * b, n, b), np.zeros((1, n, b), bool)])
+    lseeds = np.zeros(ncol * b + 1)
+    lseeds[-1] = 1.0
+    y, lin = jax.linearize(fn, x, lam)
+    cols = jax.vmap(lin)(jnp.asarray(seeds, x.dtype), jnp.asarray(lseeds, x.dtype))
+    rl = cols[-1]
+    cols = cols[:-1].reshape(ncol, b, n, b)
+
+    def gather(colors, rows):
+        return jnp.swapaxes(cols[colors, :, rows, :], -1, -2)
+
+    i = np.arange(n)
+    J = BlockTridiagonal(lower=gather((i[1:] - 1) % 3, i[1:]), diag=gather(i % 3, i),
+                         upper=gather((i[:-1] + 1) % 3, i[:-1]))
+    return y, J, rl
 
 
-def _newton(residual, base0, args, d0, tol, max_iter, ls_steps):
-    """Newton on increments: block-tridiagonal Jacobian (coloured JVPs), O(N) block LU (only
-    exact zero pivots count as breakdown: the rod Jacobians are badly scaled, not singular),
-    backtracking on the residual 2-norm; stops early when the residual explodes."""
-    r0 = residual(d0, base0, args)
-    n0 = jnp.linalg.norm(r0)
+def _positions_only(J):
+    """``J`` with the rotation rows and columns replaced by the identity (the position
+    sub-problem at fixed rotations)."""
+    b = J.block_size
+    keep = np.zeros((b, b), bool)
+    keep[:3, :3] = True
+    rot = np.zeros((b, b))
+    rot[3:, 3:] = np.eye(b - 3)
+    rot = jnp.asarray(rot, J.dtype)
+    return BlockTridiagonal(lower=jnp.where(keep, J.lower, 0.0), diag=jnp.where(keep, J.diag, rot),
+                            upper=jnp.where(keep, J.upper, 0.0))
 
-    def cond(c):
-        base, r, k, ok = c
-        return (jnp.max(jnp.abs(r)) > tol) & (k < max_iter) & ok
+
+def _negative_pivots(A):
+    """Number of negative eigenvalues of a small symmetric matrix: the negative pivots of its
+    unpivoted LDLᵀ elimination (Sylvester's law of inertia; unrolled, no LAPACK call)."""
+    b = A.shape[-1]
+    tiny = jnp.finfo(A.dtype).tiny
+    count = jnp.zeros((), jnp.int32)
+    for k in range(b):
+        d = A[k, k]
+        count = count + (d < 0)
+        if k < b - 1:
+            dk = jnp.where(jnp.abs(d) > tiny, d, tiny)
+            A = A.at[k + 1:, k + 1:].add(-jnp.outer(A[k + 1:, k], A[k, k + 1:]) / dk)
+    return count
+
+
+def _factor_index(M, colscale, symmetric):
+    """Block LU of ``M`` (the factors of :func:`~jaxbeam.blocktri._factor`, usable by its
+    ``_substitute``) and an index that changes when an eigenvalue crosses zero.
+
+    ``symmetric``: ``M·diag(colscale)`` is symmetric (a conservative problem); block elimination is
+    then a congruence, so by Haynsworth's inertia additivity its number of negative eigenvalues is
+    the sum over the Schur complements ``S_i·D_i`` — the index is that count (it also sees two
+    eigenvalues crossing together, as the in- and out-of-plane modes of a round rod do).
+    Otherwise the index is the sign of ``det M`` (±1)."""
+    b, dtype = M.block_size, M.dtype
+    zero = jnp.zeros((1, b, b), dtype)
+    lower = jnp.concatenate([zero, M.lower])
+    upper = jnp.concatenate([M.upper, zero])
+    cs = jnp.broadcast_to(colscale, (M.n_blocks, b))
+
+    def step(c_prev, blocks):
+        l, d, u, dc = blocks
+        s = d - jnp.matmul(l, c_prev, precision=jax.lax.Precision.HIGHEST)
+        lu, piv = jax.scipy.linalg.lu_factor(s)
+        c = jax.scipy.linalg.lu_solve((lu, piv), u)
+        ok = jnp.all(jnp.abs(jnp.diagonal(lu)) > 0)
+        if symmetric:
+            sd = s * dc[None, :]
+            idx = _negative_pivots(0.5 * (sd + sd.T))
+        else:
+            dg = jnp.diagonal(lu)
+            idx = jnp.sum(dg < 0) + jnp.sum(piv != jnp.arange(b))
+        return c, (lu, piv, c, ok, idx)
+
+    _, (lus, pivs, cs_, oks, idx) = jax.lax.scan(step, jnp.zeros((b, b), dtype), (lower, M.diag, upper, cs))
+    cs_ = cs_.at[-1].set(0)
+    f = _BlockLU(lower, lus, pivs, cs_)
+    index = jnp.sum(idx) if symmetric else jnp.where(jnp.sum(idx) % 2 == 0, 1, -1)
+    return f, jnp.all(oks), index.astype(jnp.int32)
+
+
+# --------------------------------------------------------------------------- continuation
+class _Opts(eqx.Module):
+    """Numerical options and mode flags, all traced: changing them does not recompile."""
+
+    tol: jax.Array
+    first_step: jax.Array
+    min_step: jax.Array
+    max_step: jax.Array  # arc-length: largest Δs; load control: largest Δλ
+    trust: jax.Array  # largest max|z| of one Newton correction
+    imperfection: jax.Array
+    max_iter: jax.Array
+    max_steps: jax.Array
+    ls_steps: jax.Array
+    arclength: jax.Array  # bool
+    switch: jax.Array  # bool: branch="stable"
+    stability: jax.Array  # bool
+
+
+def _opts(dtype, *, tol, first_step, min_step, max_step, trust, imperfection, max_iter, max_steps, ls_steps,
+          continuation="load", branch="path", stability=True):
+    for name, v in (("tol", tol), ("first_step", first_step), ("min_step", min_step), ("max_step", max_step),
+                    ("trust_region", trust)):
+        if not (isinstance(v, jax.core.Tracer) or float(v) > 0):
+            raise ValueError(f"{name} must be positive; got {v}")
+    for name, v in (("max_iter", max_iter), ("max_steps", max_steps)):
+        if int(v) < 1:
+            raise ValueError(f"{name} must be ≥ 1; got {v}")
+    if int(ls_steps) < 0:
+        raise ValueError(f"ls_steps must be ≥ 0; got {ls_steps}")
+    if continuation not in ("load", "arclength"):
+        raise ValueError(f"continuation must be 'load' or 'arclength'; got {continuation!r}")
+    if branch not in ("path", "stable"):
+        raise ValueError(f"branch must be 'path' or 'stable'; got {branch!r}")
+    f = lambda v: jnp.asarray(v, dtype)
+    i = lambda v: jnp.asarray(int(v), jnp.int32)
+    b = lambda v: jnp.asarray(bool(v))
+    return _Opts(f(tol), f(first_step), f(min_step), f(max_step), f(trust), f(imperfection), i(max_iter),
+                 i(max_steps), i(ls_steps), b(continuation == "arclength"), b(branch == "stable"), b(stability))
+
+
+def _where(c, a, b):
+    return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
+
+
+def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmetric, record=1,
+                  bounds=(-np.inf, np.inf), active=True, arclength=None):
+    """Path following in the homotopy ``residual(delta, base, (pA, pB, lam))`` from ``base0``, an
+    equilibrium (or a guess, corrected first) at ``lam0``. One ``lax.while_loop``; every pass
+    evaluates ``(r, J, ∂r/∂λ)`` once and solves ``J [a b] = −[r ∂r/∂λ]`` with one block LU.
+
+    Load control (``opts.arclength`` False): steps in ``λ`` to ``target``. Arc-length: steps
+    ``Δs`` along the path; with ``record == 1`` until ``λ`` crosses ``target``, then a
+    load-controlled solve at ``target``; with ``record = K > 1`` (arc-length only), K recorded
+    points or until ``λ`` leaves ``bounds``. ``arclength`` (traced bool) overrides the option.
+    ``symmetric``: the problem is conservative (the stability index is then the inertia). Returns a dict: ``base``, ``lam``, ``J`` (at ``base``),
+    ``res``, ``ok``, counters, ``crit`` and the recorded ``path``; on failure the last accepted
+    point."""
+    pA, pB = args0
+    phi0, R0 = base0
+    dtype = phi0.dtype
+    n1 = phi0.shape[0]
+    d0 = jnp.zeros((n1, 6), dtype)
+    one = jnp.ones((), dtype)
+    tiny = jnp.finfo(dtype).tiny
+    zw = jnp.broadcast_to(zw, (n1, 6))
+    colscale = 1.0 / zw[0]  # J's columns times these: the dimensionless stiffness ∂r/∂z
+    posmask = jnp.asarray(np.tile(np.array([1, 1, 1, 0, 0, 0], dtype=bool), (n1, 1)))
+    lam0 = jnp.asarray(lam0, dtype)
+    target = jnp.asarray(target, dtype)
+    lo, hi = (jnp.asarray(b, dtype) for b in bounds)
+    arc = jnp.asarray(True) if record > 1 else (opts.arclength if arclength is None else arclength)
+    max_evals = opts.max_steps * (opts.max_iter + opts.ls_steps + 2) + opts.max_iter + 1
+    K = int(record)
+    T, F = jnp.asarray(True), jnp.asarray(False)
+    i0 = jnp.asarray(0, jnp.int32)
+
+    def inner(x, y):  # ⟨x, y⟩ of increments in z units, mean over nodes
+        return jnp.sum((x * zw) * (y * zw)) / n1
+
+    def zmax(x):
+        return jnp.max(jnp.abs(x * zw))
+
+    eye = jnp.broadcast_to(jnp.eye(6, dtype=dtype), (n1, 6, 6))
+    J0 = BlockTridiagonal(jnp.zeros((n1 - 1, 6, 6), dtype), eye, jnp.zeros((n1 - 1, 6, 6), dtype))
+    path0 = dict(lam=jnp.full((K,), jnp.nan, dtype), phi=jnp.broadcast_to(phi0, (K,) + phi0.shape),
+                 R=jnp.broadcast_to(R0, (K,) + R0.shape), s=jnp.zeros((K,), dtype), rate=jnp.zeros((K,), dtype),
+                 index=jnp.zeros((K,), jnp.int32), it=jnp.zeros((K,), jnp.int32), count=i0)
+    c0 = dict(
+        # current iterate; its accumulated increment from the step start and the predictor part
+        base=base0, lam=lam0, xacc=d0, pred=d0,
+        # last accepted point: configuration, λ, tangent du/dλ, orientation, |(b, 1)|, Jacobian, index
+        start=base0, lam_s=lam0, b_s=d0, tdir=one, tnorm=one, J_s=J0, res_s=jnp.asarray(jnp.inf, dtype),
+        index_s=i0,
+        step=opts.first_step, flip_step=0 * one, fixed=T, goal=lam0, relax=F,
+        # backtracking memory
+        prev_base=base0, prev_lam=lam0, prev_xacc=d0, prev_dx=d0, prev_dl=0 * one,
+        prev_n=jnp.asarray(jnp.inf, dtype), prev_res=jnp.asarray(jnp.inf, dtype), has_prev=F, a=one, ls=i0, k=i0,
+        # counters and reports
+        evals=i0, evals_s=i0, accepted=jnp.asarray(-1, jnp.int32), tries=i0, sarc=0 * one,
+        done=~jnp.asarray(active), failed=F, index0=i0, crit=jnp.asarray(jnp.nan, dtype), path=path0,
+    )
+
+    def predict(c, base_p, lam_p, b, tdir, tnorm, step, fixed, goal):
+        """Tangent predictor from the accepted point ``(base_p, lam_p)``, capped in size by the
+        trust region (an arc-length step is shortened with it)."""
+        dlp = jnp.where(fixed, goal - lam_p, step * tdir / tnorm)
+        dxp = dlp * b
+        s = jnp.minimum(one, opts.trust / jnp.maximum(zmax(dxp), tiny))
+        dxp = dxp * s
+        dlp = jnp.where(fixed, dlp, dlp * s)
+        step = jnp.where(fixed, step, step * s)
+        return {**c, "start": base_p, "lam_s": lam_p, "b_s": b, "tdir": tdir, "tnorm": tnorm, "step": step,
+                "fixed": fixed, "goal": goal, "base": _retract(base_p, dxp), "lam": lam_p + dlp, "xacc": dxp,
+                "pred": dxp, "relax": T, "has_prev": F, "k": i0, "ls": i0, "a": one}
+
+    def toward(lam_p, step):
+        return jnp.where(target >= lam_p, jnp.minimum(lam_p + step, target), jnp.maximum(lam_p - step, target))
 
     def body(c):
-        base, r, k, ok = c
-        J = assemble_block_tridiagonal(lambda d: residual(d, base, args), d0)
-        dx, lin = block_tridiagonal_solve(J, -r, rtol=0.0)
-        dx = jnp.where(lin, dx, 0.0)
-        nr = jnp.linalg.norm(r)
+        base, lam = c["base"], c["lam"]
+        r, J, rl = _jacobian(lambda d, l: residual(d, base, (pA, pB, l)), d0, lam)
+        M = _where(c["relax"], _positions_only(J), J)
+        f, lin_ok, index = _factor_index(M, colscale, symmetric)
+        sol = _substitute(f, jnp.stack([jnp.where(c["relax"], -r * posmask, -r), -rl], -1))
+        a_, b_ = sol[..., 0], sol[..., 1]
+        finite = jnp.all(jnp.isfinite(sol)) & jnp.all(jnp.isfinite(r)) & lin_ok
+        res = jnp.max(jnp.abs(r))
+        # bordering with the arc-length constraint g = ⟨t_z, x⟩ + t_λ (λ − λ_s) − Δs = 0
+        tz, tl = c["tdir"] * c["b_s"] / c["tnorm"], c["tdir"] / c["tnorm"]
+        g = inner(tz, c["xacc"]) + tl * (lam - c["lam_s"]) - c["step"]
+        dl = jnp.where(c["fixed"], 0.0, -(g + inner(tz, a_)) / (inner(tz, b_) + tl))
+        dx = a_ + dl * b_
+        nrm = jnp.sqrt(inner(dx, dx) + dl * dl)
+        # converged: residual within tolerance after at least one Newton correction from the
+        # predictor (a predictor can pass a round-off-limited tolerance, e.g. in float32, while the
+        # soft modes are still off), and at the final load a last correction below √eps (ℓ, rad)
+        final = c["fixed"] & (lam == target) & (K == 1)
+        small = zmax(c["a"] * c["prev_dx"]) <= jnp.sqrt(jnp.finfo(dtype).eps)
+        conv = finite & (res <= tol) & ~c["relax"] & (c["k"] >= 1) & (~final | small)
+        c = {**c, "evals": c["evals"] + 1}
 
-        def ls_cond(s):
-            a, rn, i = s
-            return ~(jnp.linalg.norm(rn) < nr) & (i < ls_steps)
+        def do_relax(c):  # positions relaxed at fixed rotations after a predictor
+            return {**c, "base": _retract(base, a_ * posmask), "xacc": c["xacc"] + a_ * posmask, "relax": F}
 
-        def ls_body(s):
-            a, rn, i = s
-            a = 0.5 * a
-            return a, residual(a * dx, base, args), i + 1
+        def do_backtrack(c):  # the last correction did not shrink the next one: halve it
+            a = 0.5 * c["a"]
+            return {**c, "base": _retract(c["prev_base"], a * c["prev_dx"]), "lam": c["prev_lam"] + a * c["prev_dl"],
+                    "xacc": c["prev_xacc"] + a * c["prev_dx"], "a": a, "ls": c["ls"] + 1}
 
-        one = jnp.ones((), r.dtype)
-        a, rn, _ = jax.lax.while_loop(ls_cond, ls_body, (one, residual(dx, base, args), 0))
-        new = _retract(base, a * dx)
-        rnew = residual(d0, new, args)
-        fine = lin & jnp.all(jnp.isfinite(rnew)) & (jnp.linalg.norm(rnew) < 1e6 * (n0 + tol))
-        return new, rnew, k + 1, ok & fine
+        def do_newton(c):  # full step within the trust region
+            a = jnp.minimum(one, opts.trust / jnp.maximum(zmax(dx), tiny))
+            return {**c, "prev_base": base, "prev_lam": lam, "prev_xacc": c["xacc"], "prev_dx": dx, "prev_dl": dl,
+                    "prev_n": nrm, "prev_res": res, "has_prev": T, "a": a, "ls": i0, "k": c["k"] + 1,
+                    "base": _retract(base, a * dx), "lam": lam + a * dl, "xacc": c["xacc"] + a * dx}
 
-    base, r, k, ok = jax.lax.while_loop(cond, body, (base0, r0, jnp.asarray(0), jnp.asarray(True)))
-    res = jnp.max(jnp.abs(r))
-    return base, _Stats(k, res, (res <= tol) & ok & jnp.all(jnp.isfinite(r)))
+        def do_fail(c):  # halve the step and predict again from the last accepted point
+            load = c["fixed"] & ~arc  # a failed target solve of an arc-length run steps on by arc length
+            tried = jnp.where(load, jnp.abs(c["goal"] - c["lam_s"]), c["step"])
+            step = 0.5 * jnp.minimum(c["step"], tried)
+            dead = (c["accepted"] < 0) | (step < opts.min_step) | (c["tries"] + 1 >= opts.max_steps)
+            cn = predict(c, c["start"], c["lam_s"], c["b_s"], c["tdir"], c["tnorm"], step, load,
+                         toward(c["lam_s"], step))
+            # a step halved only to locate a change of the stability index resumes its size after
+            cn = {**cn, "tries": c["tries"] + 1,
+                  "flip_step": jnp.where(flip & conv, jnp.maximum(c["flip_step"], c["step"]), c["flip_step"])}
+            return _where(dead, {**c, "done": T, "failed": T}, cn)
+
+        def do_accept(c):
+            first = c["accepted"] < 0
+            index0 = jnp.where(first, index, c["index0"])
+            crit = jnp.where(jnp.isnan(c["crit"]) & (index != index0), lam, c["crit"])
+            bn = jnp.sqrt(inner(b_, b_) + 1.0)
+            # orientation: keep the direction of travel (first step: towards the target)
+            dot = (inner(b_, c["b_s"]) + 1.0) * c["tdir"] / (bn * c["tnorm"])
+            tdir = jnp.where(first, jnp.where(target >= lam0, one, -one), jnp.where(dot >= 0, one, -one))
+            ds = jnp.sqrt(inner(c["xacc"], c["xacc"]) + (lam - c["lam_s"]) ** 2)
+            sarc = c["sarc"] + jnp.where(first, 0.0, ds)
+            P = c["path"]
+            i = jnp.minimum(P["count"], K - 1)
+            P = dict(lam=P["lam"].at[i].set(lam), phi=P["phi"].at[i].set(base[0]), R=P["R"].at[i].set(base[1]),
+                     s=P["s"].at[i].set(sarc), rate=P["rate"].at[i].set(tdir / bn), index=P["index"].at[i].set(index),
+                     it=P["it"].at[i].set(c["evals"] - c["evals_s"]), count=P["count"] + 1)
+            grow = jnp.where(c["k"] <= 4, 1.5, jnp.where(c["k"] <= 7, 1.0, 0.7))
+            step = jnp.where(first, c["step"], jnp.where(c["flip_step"] > 0, c["flip_step"], c["step"] * grow))
+            tries = c["tries"] + jnp.where(first, 0, 1)
+            upd = {"accepted": c["accepted"] + 1, "index0": index0, "crit": crit, "sarc": sarc, "path": P,
+                   "tries": tries, "flip_step": 0 * one}
+            here = {"J_s": J, "res_s": res, "index_s": index, "evals_s": c["evals"]}
+            # load control: the next λ towards the target
+            step_l = jnp.minimum(step, opts.max_step)
+            nxt_l = predict(c, base, lam, b_, tdir, bn, step_l, T, toward(lam, step_l))
+            fin_l = lam == target
+            # arc length (the first step: Δs such that Δλ = first_step)
+            step_a = jnp.minimum(jnp.where(first, opts.first_step * bn, step), opts.max_step)
+            nxt_a = predict(c, base, lam, b_, tdir, bn, step_a, F, lam)
+            if K > 1:
+                fin_a = (~first & ((lam >= hi) | (lam <= lo))) | (P["count"] >= K)
+                nxt_a = {**nxt_a, **upd, **here}
+            else:
+                fin_a = (c["fixed"] & ~first) | (first & (lam0 == target))
+                crossed = ~first & ~c["fixed"] & ((lam - target) * (c["lam_s"] - target) <= 0)
+                # λ crossed the target: solve there, from the secant of the last step (the point
+                # beyond is not kept)
+                frac = (target - c["lam_s"]) / jnp.where(lam != c["lam_s"], lam - c["lam_s"], one)
+                cross = {**c, **upd, "fixed": T, "goal": target, "base": _retract(c["start"], frac * c["xacc"]),
+                         "lam": target, "xacc": frac * c["xacc"], "pred": frac * c["xacc"], "relax": T,
+                         "has_prev": F, "k": i0, "ls": i0, "a": one}
+                nxt_a = _where(crossed, cross, {**nxt_a, **upd, **here})
+            nxt = _where(arc, nxt_a, {**nxt_l, **upd, **here})
+            finish = jnp.where(arc, fin_a, fin_l)
+            # out of tries: stop (failed) at the accepted point
+            spent = ~finish & (tries >= opts.max_steps)
+            stop = {**c, **upd, **here, "done": T, "failed": spent, "start": base, "lam_s": lam}
+            return _where(finish | spent, stop, nxt)
+
+        # a converged point further from its predictor than the predictor step: a branch jump
+        far = (c["accepted"] >= 0) & (zmax(c["xacc"] - c["pred"]) > jnp.maximum(zmax(c["pred"]), 0.25))
+        # a step across which the stability index changed is halved until it is below
+        # 10·min_step (so a critical point is located to that accuracy, and a step that jumped
+        # past an imperfect bifurcation onto the unstable branch is redone)
+        size = jnp.where(c["fixed"], jnp.abs(lam - c["lam_s"]), c["step"])
+        flip = (c["accepted"] >= 0) & (index != c["index_s"]) & (size > 10 * opts.min_step)
+        far = far | flip
+        # a trial point is kept if the next correction is smaller (natural monotonicity) or if the
+        # residual fell tenfold (singular directions, e.g. a symmetry orbit, inflate corrections)
+        bad_trial = c["has_prev"] & ~conv & ~(finite & ((nrm <= (1 - 0.25 * c["a"]) * c["prev_n"]) |
+                                                        (res <= 0.1 * c["prev_res"])))
+        give_up = ~finite | (c["k"] >= opts.max_iter) | (bad_trial & (c["ls"] >= opts.ls_steps)) | (conv & far)
+        kind = jnp.where(c["relax"] & finite, 0,
+                         jnp.where(conv & ~far, 4, jnp.where(give_up, 3, jnp.where(bad_trial, 1, 2))))
+        return jax.lax.switch(kind, [do_relax, do_backtrack, do_newton, do_fail, do_accept], c)
+
+    c = jax.lax.while_loop(lambda c: ~c["done"] & (c["evals"] < max_evals), body, c0)
+    ok = c["done"] & ~c["failed"] & (c["accepted"] >= 0) & jnp.asarray(active)
+    return dict(base=c["start"], lam=c["lam_s"], J=c["J_s"], res=c["res_s"], ok=ok, evals=c["evals"],
+                accepted=jnp.maximum(c["accepted"], 0), crit=c["crit"], path=c["path"], failed=c["failed"])
 
 
-def _implicit(residual, base, args):
-    """Identity on a converged ``base`` whose tangent w.r.t. ``args`` is the IFT solve
-    ``dδ = −J⁻¹ ∂r/∂args · dargs`` (J at the solution, held constant). Written without
-    ``custom_jvp`` so no traced value of an enclosing ``jit`` is captured by a rule: the increment
-    ``δ − stop_gradient(δ)`` is exactly zero in value and carries the IFT tangent (forward and
-    reverse mode, through the scan-based block solve)."""
-    sg = jax.lax.stop_gradient
-    base = sg(base)
+# --------------------------------------------------------------------------- IFT attachment
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _implicit(static, base, args, J, t):
+    """Identity on a converged ``base`` whose tangent w.r.t. the homotopy ``args`` is the IFT solve
+    ``dδ = −J⁻¹ ∂r/∂args · dargs`` (``J`` the Jacobian at the solution, held constant). Every traced
+    value is an argument (the residual is rebuilt from the non-array ``static`` inside the rule), so
+    the rule captures nothing of an enclosing ``jit``; reverse mode transposes the tangent (a JVP of
+    the residual and a block solve by ``custom_linear_solve``). Nothing is computed unless the
+    result is differentiated."""
+    return base
+
+
+@_implicit.defjvp
+def _implicit_jvp(static, primals, tangents):
+    base, args, J, t = primals
+    dargs = tangents[1]
+    residual, _ = _make_residual(static, t)
     d0 = jnp.zeros(base[0].shape[:-1] + (6,), base[0].dtype)
-    J = jax.tree.map(sg, assemble_block_tridiagonal(lambda d: residual(d, base, sg(args)), d0))
-    r = residual(d0, base, args)
-    dd, ok = block_tridiagonal_solve(J, -r, rtol=0.0)
-    dd = jnp.where(ok, dd, 0.0)
-    return _retract(base, dd - sg(dd))
+    _, dr = jax.jvp(lambda a: residual(d0, base, a), (args,), (dargs,))
+    dd, _ = block_tridiagonal_solve(J, -dr, rtol=0.0)
+    _, dbase = jax.jvp(lambda d: _retract(base, d), (d0,), (dd,))
+    return base, dbase
 
 
-def _stiffness_dense(scene, phi, R, t):
-    """Dense tangent stiffness ∂(−f,−τ)/∂(dφ,dθ) (6(N+1) square), node-major, constrained rows
-    and columns zeroed."""
-    n1 = phi.shape[0]
-    d0 = jnp.zeros((n1, 6), phi.dtype)
-
-    def r(delta):
-        p, Rr = _retract((phi, R), delta)
-        a, b = _raw_residual(scene, p, Rr, t)
-        return jnp.concatenate([a, b], -1)
-
-    Jb = assemble_block_tridiagonal(r, d0)
-    K = jnp.zeros((n1, 6, n1, 6), phi.dtype)
-    i = jnp.arange(n1)
-    K = K.at[i, :, i, :].set(Jb.diag)
-    K = K.at[i[1:], :, i[:-1], :].set(Jb.lower)
-    K = K.at[i[:-1], :, i[1:], :].set(Jb.upper)
-    return K.reshape(6 * n1, 6 * n1)
-
-
-def _free_mask(scene):
-    pf, rf = scene.position_free(), scene.rotation_free()
-    return np.concatenate([np.repeat(pf[:, None], 3, 1), np.repeat(rf[:, None], 3, 1)], 1).reshape(-1)
-
-
-def tangent_stiffness(scene, state_or_phi, R=None, t=0.0):
-    """Tangent stiffness on the free dofs: ``(K, free)`` with ``K`` the dense Jacobian of
-    ``−(f, τ)`` w.r.t. ``(dφ_j, dθ_j)`` (node-major, 6 per node) restricted to the free dofs
-    (boolean mask ``free`` over the 6(N+1) dofs). Not symmetric for follower loads."""
-    phi, R = (state_or_phi.phi, state_or_phi.R) if R is None else (state_or_phi, R)
-    free = _free_mask(scene)
-    K = _stiffness_dense(scene, phi, R, t)
-    return K[np.ix_(free, free)], free
-
-
-def _stability(scene, phi, R, t):
-    L, EI = _scales(scene.rod)
-    K, free = tangent_stiffness(scene, phi, R, t)
-    s = np.tile(np.array([1, 1, 1, 0, 0, 0], bool), phi.shape[0])[free]
-    d = jnp.where(s, L * jnp.sqrt(L / EI), jnp.sqrt(L / EI))
-    Ks = K * d[:, None] * d[None, :]
-    if _conservative(scene):
-        return jnp.linalg.eigvalsh(0.5 * (Ks + Ks.T))[0]
-    # follower loads / 3D end moments: the tangent is not symmetric; its symmetric part says
-    # nothing about stability, so use the smallest real part of the eigenvalues (CPU eig)
-    ev = jax.pure_callback(lambda a: np.linalg.eigvals(a).real.min().astype(a.dtype),
-                           jax.ShapeDtypeStruct((), Ks.dtype), Ks)
-    return ev
+# --------------------------------------------------------------------------- stability
+def _unwrap_load(l):
+    while isinstance(l, _ScaledLoad):
+        l = l.load
+    return l
 
 
 def _conservative(scene):
-    from .boundary import DistributedForce, EndForce
-    return all(isinstance(l, (EndForce, DistributedForce)) and not l.follower for l in scene.loads)
+    """Whether every load has a potential (dead forces; gravity and fields always do)."""
+    return all(isinstance(l, (EndForce, DistributedForce)) and not l.follower
+               for l in map(_unwrap_load, scene.loads))
 
 
+def _smallest_mode(Ks, conservative):
+    """Smallest eigenvalue (of the symmetric part, or smallest real part) and its eigenvector."""
+    if conservative:
+        w, V = jnp.linalg.eigh(0.5 * (Ks + Ks.T))
+        return w[0], V[:, 0]
+
+    def cb(a):
+        w, V = np.linalg.eig(a)
+        i = int(np.argmin(w.real))
+        v = V[:, i].real
+        return w[i].real.astype(a.dtype), (v / max(np.linalg.norm(v), 1e-300)).astype(a.dtype)
+
+    shape = (jax.ShapeDtypeStruct((), Ks.dtype), jax.ShapeDtypeStruct(Ks.shape[:1], Ks.dtype))
+    return jax.pure_callback(cb, shape, Ks, vmap_method="sequential")
+
+
+def _stability_from_jacobian(scene, J):
+    """``(stability, critical mode (N+1, 6) in z units, unit max-norm)`` from the scaled residual's
+    Jacobian ``J`` at an equilibrium: the dimensionless stiffness ``∂r/∂z`` on the free dofs, per
+    unit length (``W^-½ K W^-½`` with ``W`` the nodal Voronoi weights over ℓ), so that its smallest
+    eigenvalue approximates that of the continuum operator and does not scale with N."""
+    n1 = J.n_blocks
+    L, _ = _scales(scene.rod)
+    free = _free6(scene).reshape(-1)
+    col = jnp.tile(jnp.concatenate([jnp.full((3,), L), jnp.ones((3,), J.dtype)]), n1)
+    w = jnp.repeat(jax.lax.stop_gradient(scene.rod.node_weights()) / L, 6)[free]
+    Ks = (J.to_dense() * col[None, :])[np.ix_(free, free)] / jnp.sqrt(w[:, None] * w[None, :])
+    lam, v = _smallest_mode(Ks, _conservative(scene))
+    full = jnp.zeros((6 * n1,), J.dtype).at[np.nonzero(free)[0]].set(v / jnp.sqrt(w))
+    i = jnp.argmax(jnp.abs(full))
+    full = full / full[i]  # unit max-norm, largest component positive
+    return lam, full.reshape(n1, 6)
+
+
+# --------------------------------------------------------------------------- solve core
 @eqx.filter_jit
 def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts):
-    tol, max_iter, max_steps, first_step, min_step, ls_steps, stability, t = opts
-    tol = _tol(tol, eqx.combine(dB, static).rod)
-    base, lam, it, acc = _homotopy(static, dA, dB, phi0, R0, t, tol, max_iter, max_steps,
-                                   first_step, min_step, ls_steps)
-    # attach IFT derivatives w.r.t. the scenes' leaves at the reached parameter
+    """Continuation from scene A to scene B (a homotopy of their leaves), with the branch switch,
+    the stability and the IFT attachment. One compiled continuation loop whatever the options: the
+    three phases (the path; with ``branch="stable"`` and an unstable end point, the path again
+    with an imperfection along the critical mode; the imperfection removed) are a ``lax.scan``."""
     residual, scene_of = _make_residual(static, t)
-    d0 = jnp.zeros(phi0.shape[:-1] + (6,), phi0.dtype)
-    lam = jax.lax.stop_gradient(lam)
-    base = _implicit(residual, jax.lax.stop_gradient(base), (dA, dB, lam))
-    scene = scene_of((dA, dB, lam))
-    phi, R = base
-    r = residual(d0, jax.lax.stop_gradient(base), (dA, dB, lam))
-    res = jnp.max(jnp.abs(r))
-    conv = (lam >= 1) & (res <= tol)
+    sg = jax.lax.stop_gradient
+    dtype = phi0.dtype
+    n1 = phi0.shape[0]
+    z6 = jnp.zeros((n1, 6), dtype)
+    sceneB = eqx.combine(dB, static)
+    tol = _tol(opts.tol, sceneB.rod)
+    zw = _zscale(sceneB.rod, dtype)
+    sdA, sdB = sg(dA), sg(dB)
+    w = sg(sceneB.rod.node_weights() / sceneB.rod.length)
+    free = jnp.asarray(_free6(sceneB), dtype)
+    nan = jnp.full((), jnp.nan, dtype)
+    same = jnp.all(jnp.asarray([jnp.all(a == b) for a, b in zip(jax.tree.leaves(sdA), jax.tree.leaves(sdB))]))
+
+    def phase(carry, i):
+        base_c, g, need, ok_prev = carry
+        pa = _where(i == 0, (sdA, z6), _where(i == 1, (sdA, g), (sdB, g)))
+        pb = _where(i == 0, (sdB, z6), _where(i == 1, (sdB, g), (sdB, z6)))
+        start = _where(i == 2, base_c, (phi0, R0))
+        active = (i == 0) | (need & ok_prev)
+        # the imperfection is removed under load control (arc length could turn back at a fold);
+        # identical end scenes (a warm start at the same load) need no continuation: start at λ = 1
+        lam0 = jnp.where((i == 0) & same, 1.0, 0.0).astype(dtype)
+        o = _continuation(residual, start, (pa, pb), lam0, 1.0, tol, opts, zw, symmetric=_conservative(sceneB),
+                          active=active, arclength=opts.arclength & (i != 2))
+        want = active & (opts.stability | (opts.switch & (i == 0)))
+        st, v = jax.lax.cond(want, lambda: _stability_from_jacobian(scene_of((pa, pb, o["lam"])), o["J"]),
+                             lambda: (nan, z6))
+        g = jnp.where(i == 0, sg(opts.imperfection * v * w[:, None] * free), g)
+        need = jnp.where(i == 0, opts.switch & o["ok"] & (st < 0), need)
+        return (o["base"], g, need, o["ok"]), (o, st)
+
+    init = ((phi0, R0), z6, jnp.asarray(False), jnp.asarray(True))
+    (_, g, need, _), (outs, stabs) = jax.lax.scan(phase, init, jnp.arange(3))
+    pick = lambda k: jax.tree.map(lambda x: x[k], outs)
+    o0, o2 = pick(0), pick(2)
+    switched = need & o2["ok"]
+    out = _where(switched, o2, o0)
+    pA = _where(switched, (dB, sg(g)), (dA, z6))
+    pB = (dB, z6)
+    lam_f = sg(out["lam"])
+    lf = jnp.where(switched, lam_b[1], (1 - lam_f) * lam_b[0] + lam_f * lam_b[1])
+    stab = jnp.where(opts.stability, jnp.where(switched, stabs[2], stabs[0]), nan)
+    args = (pA, pB, lam_f)
+    phi, R = _implicit(static, sg(out["base"]), args, sg(out["J"]), sg(t))
+    scene = scene_of(args)
     n, m = internal_forces(scene.rod, phi, R)
-    stab = _stability(scene, phi, R, t) if stability else jnp.full((), jnp.nan, phi.dtype)
     state = RodState(phi, R, jnp.zeros_like(phi), jnp.zeros_like(phi))
-    # map the homotopy parameter to the load factor
-    lf = (1 - lam) * lam_b[0] + lam * lam_b[1]
-    return StaticResult(state, n, m, conv, it, acc, res, lf, stab)
+    crit = (1 - o0["crit"]) * lam_b[0] + o0["crit"] * lam_b[1]
+    conv = out["ok"] & (lam_f >= 1)
+    return StaticResult(state, n, m, conv, jnp.sum(outs["evals"]), jnp.sum(outs["accepted"]), out["res"], sg(lf),
+                        sg(stab), sg(crit), switched)
 
 
 def _start(scene, init, t):
@@ -341,8 +729,10 @@ def _start(scene, init, t):
         st = scene.initial_state()
     elif isinstance(init, StaticResult):
         st = init.state
-    else:
+    elif isinstance(init, RodState):
         st = init
+    else:
+        raise ValueError(f"init must be None, a RodState or a StaticResult; got {type(init).__name__}")
     st = scene.apply_boundary(st, jnp.asarray(t, scene.rod.dtype), st)
     return st.phi, st.R
 
@@ -355,22 +745,52 @@ def _raise(res, what):
             f"{what} did not converge: reached load factor {lf.min():.4g} of the requested level "
             f"(residual {float(np.max(np.asarray(res.residual))):.3g}, {int(np.max(np.asarray(res.iterations)))} "
             "Newton iterations). Try a better initial guess (init=), a smaller first_step, more "
-            "max_steps, or a finer mesh; pass raise_on_failure=False to get the partial result.")
+            "max_steps, continuation='arclength' (limit points, sharp turns of the path), or a finer "
+            "mesh; pass raise_on_failure=False to get the partial result.")
 
 
 def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None, t=0.0, tol=1e-10,
-                 max_iter=12, max_steps=200, first_step=0.25, min_step=1e-4, ls_steps=12,
-                 stability=True, raise_on_failure=True) -> StaticResult:
+                 max_iter=15, max_steps=200, first_step=0.25, min_step=1e-4, ls_steps=4, trust_region=1.0,
+                 continuation="load", max_step=None, branch="path", imperfection=0.05, stability=True,
+                 raise_on_failure=True) -> StaticResult:
     """Equilibrium of ``scene`` with its external loads (gravity, field, loads) scaled by
-    ``load_factor``, by load continuation from ``start_factor`` (default 0, or ``load_factor``
-    when ``init`` is given: a warm start) at time ``t`` (for loads with ``scale(t)``).
+    ``load_factor``, by continuation from ``start_factor`` (default 0, or ``load_factor`` when
+    ``init`` is given: a warm start) at time ``t`` (for loads with ``scale(t)``).
 
     ``init``: an initial configuration (:class:`RodState` or a previous :class:`StaticResult`),
-    default the rest shape. ``tol``: max-norm of the scaled residual. The continuation tries
-    ``first_step`` (fraction of the load range) first, grows steps ×1.5 after easy converged steps
-    and halves them after failures, giving up below ``min_step`` or after ``max_steps`` tries.
+    default the rest shape. ``tol``: max-norm of the scaled residual.
+
+    ``continuation="load"`` (default) steps the load factor: ``first_step`` (fraction of the load
+    range) first, ×1.5 after easy converged steps, halved after failures, giving up below
+    ``min_step`` or after ``max_steps`` tries (``max_step`` caps a step, default 1). A step across
+    which the stability index changes is halved down to ``10·min_step`` (this locates critical
+    points, ``critical_factor``, and redoes steps that jumped onto an unstable branch).
+    ``continuation="arclength"`` follows the equilibrium path by pseudo-arc-length steps (the load
+    factor is an unknown; ``max_step`` caps Δs, default 0.1; ``first_step`` is the first step's
+    load increment) through limit points and sharp turns until the load crosses the requested
+    level, then solves there: use it when the load–displacement path folds (snap-through), where
+    load control jumps or fails. Each Newton correction is capped at ``trust_region`` in
+    ``max|dφ|/ℓ, max|dθ|`` (rad) and damped by a natural-monotonicity test (``ls_steps``
+    halvings); ``max_iter`` corrections per step.
+
+    ``branch="stable"``: if the equilibrium reached is unstable (``stability < 0``, e.g. a straight
+    rod in an antiparallel field beyond buckling), the continuation is redone with an imperfection
+    along the critical eigenvector of the tangent stiffness (a generalised force of relative size
+    ``imperfection``; its sign picks the side) and the imperfection is then removed at the full
+    load: the result is the post-buckled branch, ``switched`` True. ``branch="path"`` (default)
+    returns the equilibrium continued along the path, stable or not.
+
     Damping and drag are ignored. Differentiable (IFT) w.r.t. every floating-point leaf of
-    ``scene`` and ``load_factor``. Jittable and vmappable with ``raise_on_failure=False``."""
+    ``scene`` and ``load_factor``. Jittable and vmappable with ``raise_on_failure=False``. Every
+    option is traced: one compilation per scene structure and size serves all of them."""
+    if isinstance(scene, Scene) and getattr(scene, "constraint", None) is not None:
+        from .statics_kirchhoff import static_result_kirchhoff
+
+        return static_result_kirchhoff(scene, init, load_factor=load_factor, start_factor=start_factor, t=t, tol=tol,
+                                       max_iter=max_iter, max_steps=max_steps, first_step=first_step,
+                                       min_step=min_step, continuation=continuation, branch=branch,
+                                       stability=stability, raise_on_failure=raise_on_failure)
+    _check_scene(scene, "solve_static")
     phi0, R0 = _start(scene, init, t)
     if start_factor is None:
         start_factor = 0.0 if init is None else load_factor
@@ -380,46 +800,62 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
     A, B = scaled_scene(scene, sf), scaled_scene(scene, lf)
     dA, static = eqx.partition(A, eqx.is_inexact_array)
     dB, _ = eqx.partition(B, eqx.is_inexact_array)
-    opts = (float(tol), int(max_iter), int(max_steps), float(first_step), float(min_step), int(ls_steps), bool(stability), float(t))
-    res = _solve_core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, None, opts)
+    if max_step is None:
+        max_step = 0.1 if continuation == "arclength" else 1.0
+    opts = _opts(dtype, tol=tol, first_step=first_step, min_step=min_step, max_step=max_step, trust=trust_region,
+                 imperfection=imperfection, max_iter=max_iter, max_steps=max_steps, ls_steps=ls_steps,
+                 continuation=continuation, branch=branch, stability=stability)
+    res = _solve_core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, jnp.asarray(t, dtype), opts)
     if raise_on_failure:
         _raise(res, "solve_static")
     return res
 
 
-def static_sweep(scenes: Scene, init=None, *, load_factors=None, t=0.0, tol=1e-10, max_iter=12,
-                 max_steps=100, first_step=1.0, min_step=1e-4, ls_steps=12, stability=True,
+def static_sweep(scenes: Scene, init=None, *, load_factors=None, t=0.0, tol=1e-10, max_iter=15,
+                 max_steps=100, first_step=1.0, min_step=1e-4, ls_steps=4, trust_region=1.0,
+                 continuation="load", max_step=None, branch="path", imperfection=0.05, stability=True,
                  raise_on_failure=True) -> StaticResult:
     """Quasi-static sweep in one compiled ``lax.scan``: warm-started equilibria of a sequence.
 
     Either ``scenes`` is one scene and ``load_factors`` (K,) the load levels, or ``scenes`` is a
     scene whose floating-point leaves carry a leading axis K (e.g. ``jax.vmap`` of a scene
     constructor over field values). Each equilibrium continues from the previous one (a homotopy
-    that interpolates the scenes' leaves). Returns a :class:`StaticResult` with a leading axis K."""
+    that interpolates the scenes' leaves; the first from the rest state with zero load, or from
+    ``init`` at the first level). Options as :func:`solve_static`. Returns a
+    :class:`StaticResult` with a leading axis K."""
     if load_factors is not None:
+        _check_scene(scenes, "static_sweep")
         lfs = jnp.asarray(load_factors, scenes.rod.dtype)
+        if lfs.ndim != 1 or lfs.shape[0] < 1:
+            raise ValueError(f"load_factors must be a non-empty 1-D sequence; got shape {lfs.shape}")
         base_scene = scenes
         stacked = jax.vmap(lambda s: eqx.partition(scaled_scene(base_scene, s), eqx.is_inexact_array)[0])(lfs)
         _, static = eqx.partition(scaled_scene(base_scene, 0.0), eqx.is_inexact_array)
-        first = base_scene if init is None else None
         A0 = eqx.partition(scaled_scene(base_scene, 0.0 if init is None else lfs[0]), eqx.is_inexact_array)[0]
         lf0 = jnp.asarray(0.0 if init is None else lfs[0], lfs.dtype)
     else:
         dyn, static0 = eqx.partition(scenes, eqx.is_inexact_array)
-        K = jax.tree.leaves(dyn)[0].shape[0]
-        lfs = jnp.ones((K,), scenes.rod.dtype) if True else None
-        one = lambda k: eqx.combine(jax.tree.map(lambda x: x[k], dyn), static0)
-        s0 = one(0)
+        leaves = jax.tree.leaves(dyn)
+        if not leaves or any(x.ndim < 1 or x.shape[0] != leaves[0].shape[0] for x in leaves):
+            raise ValueError("scenes must carry a common leading axis K on every floating-point leaf "
+                             "(or pass one scene and load_factors=)")
+        K = leaves[0].shape[0]
+        lfs = jnp.ones((K,), leaves[0].dtype)
+        s0 = eqx.combine(jax.tree.map(lambda x: x[0], dyn), static0)
+        _check_scene(s0, "static_sweep")
         stacked = jax.vmap(lambda d: eqx.partition(scaled_scene(eqx.combine(d, static0), 1.0), eqx.is_inexact_array)[0])(dyn)
         _, static = eqx.partition(scaled_scene(s0, 1.0), eqx.is_inexact_array)
         base_scene = s0
-        # start: the first scene's loads from zero (or from init)
         A0 = eqx.partition(scaled_scene(s0, 0.0 if init is None else 1.0), eqx.is_inexact_array)[0]
         lf0 = jnp.asarray(0.0 if init is None else 1.0, lfs.dtype)
     phi0, R0 = _start(base_scene, init, t)
     dtype = base_scene.rod.dtype
-    opts = (float(tol), int(max_iter), int(max_steps), float(first_step), float(min_step), int(ls_steps), bool(stability), float(t))
-    res = _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, None, opts)
+    if max_step is None:
+        max_step = 0.1 if continuation == "arclength" else 1.0
+    opts = _opts(dtype, tol=tol, first_step=first_step, min_step=min_step, max_step=max_step, trust=trust_region,
+                 imperfection=imperfection, max_iter=max_iter, max_steps=max_steps, ls_steps=ls_steps,
+                 continuation=continuation, branch=branch, stability=stability)
+    res = _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, jnp.asarray(t, dtype), opts)
     if raise_on_failure:
         _raise(res, "static_sweep")
     return res
@@ -437,6 +873,96 @@ def _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, t, opts):
     return res
 
 
+# --------------------------------------------------------------------------- arc-length path
+def arclength_path(scene: Scene, init=None, *, load_max=1.0, load_min=-np.inf, max_points=100, first_step=0.05,
+                   max_step=0.1, min_step=1e-6, t=0.0, tol=1e-10, max_iter=15, ls_steps=4, trust_region=1.0,
+                   max_steps=None) -> StaticPath:
+    """The equilibrium path of ``scene`` under its loads scaled by a load factor λ, by
+    pseudo-arc-length continuation (Riks/Crisfield: λ is an unknown, the bordered system is solved
+    with two block-tridiagonal solves per iteration, O(N)), from the rest state (or ``init``, an
+    equilibrium at λ = 0) in the direction of increasing λ, through limit points, until λ leaves
+    ``[load_min, load_max]`` or ``max_points`` points are recorded — in one compiled
+    ``lax.while_loop``.
+
+    The arc length is dimensionless: RMS over nodes of the increments (positions in ℓ, rotations in
+    rad) and the load factor. ``first_step``: the first step's load increment; ``max_step``: the
+    largest Δs; steps grow ×1.5 after easy steps and halve after failures (the path fails below
+    ``min_step`` or after ``max_steps`` tries, default 4·``max_points``); a step across which the
+    stability index changes is halved down to ``10·min_step``, so bifurcation and limit points are
+    located to that arc length (and the step size is restored after them). Returns a
+    :class:`StaticPath`: locate limit points by the sign changes of ``load_rate`` and bifurcation
+    and limit points by the changes of ``index``. Not differentiable (use :func:`solve_static` at a
+    point of the path, with ``init=``, for derivatives)."""
+    _check_scene(scene, "arclength_path")
+    K = int(max_points)
+    if K < 2:
+        raise ValueError(f"max_points must be ≥ 2; got {max_points}")
+    if not float(load_max) > 0:
+        raise ValueError(f"load_max must be positive; got {load_max}")
+    if not float(load_min) < float(load_max):
+        raise ValueError(f"load_min must be below load_max; got {load_min}")
+    dtype = scene.rod.dtype
+    phi0, R0 = _start(scene, init, t)
+    A, B = scaled_scene(scene, 0.0), scaled_scene(scene, 1.0)
+    dA, static = eqx.partition(A, eqx.is_inexact_array)
+    dB, _ = eqx.partition(B, eqx.is_inexact_array)
+    opts = _opts(dtype, tol=tol, first_step=first_step, min_step=min_step, max_step=max_step, trust=trust_region,
+                 imperfection=0.0, max_iter=max_iter, max_steps=4 * K if max_steps is None else max_steps,
+                 ls_steps=ls_steps, continuation="arclength")
+    return _path_core(static, dA, dB, phi0, R0, jnp.asarray(t, dtype), opts, jnp.asarray(load_min, dtype),
+                      jnp.asarray(load_max, dtype), K)
+
+
+@eqx.filter_jit
+def _path_core(static, dA, dB, phi0, R0, t, opts, lo, hi, K):
+    residual, _ = _make_residual(static, t)
+    dtype = phi0.dtype
+    z6 = jnp.zeros((phi0.shape[0], 6), dtype)
+    sceneB = eqx.combine(dB, static)
+    sg = jax.lax.stop_gradient
+    out = _continuation(residual, (phi0, R0), ((sg(dA), z6), (sg(dB), z6)), 0.0, hi, _tol(opts.tol, sceneB.rod),
+                        opts, _zscale(sceneB.rod, dtype), symmetric=_conservative(sceneB), record=K, bounds=(lo, hi))
+    P = out["path"]
+    n = jnp.minimum(P["count"], K)
+    valid = jnp.arange(K) < n
+    last = jnp.maximum(n - 1, 0)
+    fill = lambda x: jnp.where(valid.reshape((K,) + (1,) * (x.ndim - 1)), x, x[last])
+    st = RodState(fill(P["phi"]), fill(P["R"]), jnp.zeros_like(P["phi"]), jnp.zeros_like(P["phi"]))
+    lam = P["lam"]
+    completed = out["ok"] & ((lam[last] >= hi) | (lam[last] <= lo))
+    return StaticPath(fill(lam), st, fill(P["s"]), fill(P["rate"]), fill(P["index"]), jnp.where(valid, P["it"], 0),
+                      valid, n, completed, out["failed"])
+
+
+# --------------------------------------------------------------------------- tangent stiffness
+def _stiffness_dense(scene, phi, R, t):
+    """Dense tangent stiffness ∂(−f,−τ)/∂(dφ,dθ) (6(N+1) square), node-major, constrained rows
+    and columns zeroed."""
+    n1 = phi.shape[0]
+    d0 = jnp.zeros((n1, 6), phi.dtype)
+
+    def r(delta):
+        p, Rr = _retract((phi, R), delta)
+        a, b = _raw_residual(scene, p, Rr, t)
+        return jnp.concatenate([a, b], -1)
+
+    return assemble_block_tridiagonal(r, d0).to_dense()
+
+
+def _free_mask(scene):
+    return _free6(scene).reshape(-1)
+
+
+def tangent_stiffness(scene, state_or_phi, R=None, t=0.0):
+    """Tangent stiffness on the free dofs: ``(K, free)`` with ``K`` the dense Jacobian of
+    ``−(f, τ)`` w.r.t. ``(dφ_j, dθ_j)`` (node-major, 6 per node) restricted to the free dofs
+    (boolean mask ``free`` over the 6(N+1) dofs). Not symmetric for follower loads."""
+    phi, R = (state_or_phi.phi, state_or_phi.R) if R is None else (state_or_phi, R)
+    free = _free_mask(scene)
+    K = _stiffness_dense(scene, phi, R, t)
+    return K[np.ix_(free, free)], free
+
+
 # --------------------------------------------------------------------------- modes
 class Modes(eqx.Module):
     """Natural angular frequencies ``omega`` (k,) rad/s (negative values: ``−√|ω²|`` of an
@@ -448,6 +974,7 @@ class Modes(eqx.Module):
 
     @property
     def frequencies(self):
+        """Natural frequencies in Hz."""
         return self.omega / (2 * jnp.pi)
 
 

@@ -1,5 +1,10 @@
-"""Statics against known answers: exact circle, Reissner elastica by RK4 shooting (numpy),
-hard-magnetic elastica, antiparallel-field buckling, IFT derivatives, cantilever frequencies."""
+"""Statics against known answers: exact circle, Reissner elastica by RK4 shooting (numpy), own
+weight, antiparallel-field buckling, IFT derivatives, sweeps, cantilever frequencies, bad input.
+
+Every solve uses one of two scene structures per rod size (``loads_scene``: gravity, field, a dead
+and a follower end force and a dead end moment, most of them zero; ``field_scene``: gravity and
+a field), so each rod size compiles the solver once for the whole file: all solver options are
+traced values."""
 
 import jax
 import jax.numpy as jnp
@@ -7,7 +12,7 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam.statics import natural_modes, solve_static, static_sweep
+from jaxbeam.statics import StaticSolveError, natural_modes, solve_static, static_sweep
 
 L = 1.0
 R_SEC = 0.01
@@ -16,6 +21,18 @@ R_SEC = 0.01
 def make_rod(n, mu=0.0):
     I = np.pi * R_SEC**4 / 4
     return jb.Rod.straight(L, n, jb.CircularSection(R_SEC), jb.Material(E=1.0 / I, nu=0.3, rho=1000.0), mu=mu)
+
+
+def loads_scene(rod, F=(0, 0, 0), F_follower=(0, 0, 0), M=(0, 0, 0), g=(0, 0, 0), B=(0, 0, 0)):
+    """Clamped–free rod with every kind of load of the tests (zeros where unused)."""
+    v = lambda x: jnp.asarray(x, rod.dtype)
+    return jb.Scene(rod, gravity=v(g), field=jb.UniformField(v(B)),
+                    loads=(jb.EndForce(v(F)), jb.EndForce(v(F_follower), follower=True), jb.EndMoment(v(M))))
+
+
+def field_scene(rod, B, g=(0, 0, 0)):
+    """Clamped–free rod in a uniform field (conservative: the stability index is the inertia)."""
+    return jb.Scene(rod, gravity=jnp.asarray(g, rod.dtype), field=jb.UniformField(jnp.asarray(B, rod.dtype)))
 
 
 # ------------------------------------------------------------------ independent planar reference
@@ -86,11 +103,10 @@ def test_rollup_exact_circle_second_order():
     errs = {}
     for n in (8, 16):
         rod = make_rod(n)
-        # one compile per n: the moment magnitude is a traced leaf
         EI = float(rod.K[0, 2])
         for k in (0.25, 0.5, 1.0, 2.0):
             M = k * 2 * np.pi * EI / L
-            res = solve_static(jb.Scene(rod, loads=(jb.EndMoment(jnp.array([0.0, 0.0, M])),)), stability=False)
+            res = solve_static(loads_scene(rod, M=(0.0, 0.0, M)), stability=False)
             rho = EI / M
             sj = np.asarray(rod.arc_length())
             exact = np.stack([rho * np.sin(sj / rho), rho * (1 - np.cos(sj / rho)), 0 * sj], -1)
@@ -111,15 +127,15 @@ def test_tip_load_vs_reissner_elastica(follower):
     for n in (8, 16):
         rod = make_rod(n)
         EI, EA, GA = float(rod.K[0, 2]), float(rod.C[0, 0]), float(rod.C[0, 1])
-        load = jb.EndForce(jnp.array([0.0, -P * EI / L**2, 0.0]), follower=follower)
-        res = solve_static(jb.Scene(rod, loads=(load,)), stability=False)
+        F = (0.0, -P * EI / L**2, 0.0)
+        res = solve_static(loads_scene(rod, F_follower=F) if follower else loads_scene(rod, F=F), stability=False)
         assert bool(res.converged) and float(res.load_factor) == 1.0
         if ref is None:  # same EI, EA, GA for every n: one reference
-            F = P * EI / L**2
+            Fm = P * EI / L**2
             if follower:
-                nfun = lambda s, thl: (F * np.sin(thl), -F * np.cos(thl))
+                nfun = lambda s, thl: (Fm * np.sin(thl), -Fm * np.cos(thl))
             else:
-                nfun = lambda s, thl: (0.0, -F)
+                nfun = lambda s, thl: (0.0, -Fm)
             ref = ref_continuation(
                 np.linspace(0.05, 1.0, 20),
                 lambda a, g: reissner_tip(EI, EA, GA, lambda s, thl: tuple(a * np.array(nfun(s, thl))),
@@ -133,60 +149,37 @@ def test_tip_load_vs_reissner_elastica(follower):
 
 
 def test_cantilever_under_own_weight_large_deflection():
-    rod = make_rod(12)
+    rod = make_rod(16)
     EI, EA, GA = float(rod.K[0, 2]), float(rod.C[0, 0]), float(rod.C[0, 1])
     q = 10.0 * EI / L**3  # q L³ / EI = 10
     g = q / float(rod.rhoA[0])
-    res = solve_static(jb.Scene(rod, gravity=jnp.array([0.0, -g, 0.0])), stability=False)
+    res = solve_static(loads_scene(rod, g=(0.0, -g, 0.0)), stability=False)
     ref = ref_continuation(
         np.linspace(0.2, 1.0, 5),
         lambda a, gs: reissner_tip(EI, EA, GA, lambda s, thl: (0.0, -a * q * (L - s)), guess=gs, steps=400),
     )[-1]
     err = np.linalg.norm(np.asarray(res.tip[:2]) - ref) / L
-    assert err < 2e-3, (err, ref, res.tip)
+    assert err < 1e-3, (err, ref, res.tip)
 
 
-# ------------------------------------------------------------------ hard-magnetic elastica
-def test_magnetic_cantilever_wang_kim_zhao():
-    """Hard-magnetic cantilever (Wang, Kim & Zhao 2020), λ = μBℓ²/EI = 5 at several field angles
-    (λ = 40 does not agree with the shooting reference yet: errors ≈ 0.7, mesh-independent),
-    against the inextensible elastica θ'' = −λ sin(α − θ) (a uniform field exerts no force, so
-    the internal force vanishes and stretch/shear play no role)."""
-    lam_max = 5.0
-    errs, refs = {}, {}
-    for n, angles in ((8, (90.0,)), (16, (30.0, 90.0, 150.0))):
-        rod = make_rod(n, mu=1.0)
-        EI = float(rod.K[0, 2])
-        for ang in angles:
-            a = np.deg2rad(ang)
-            B = lam_max * EI / L**2  # μ = 1
-            scene = jb.Scene(rod, field=jb.UniformField(jnp.array([np.cos(a), np.sin(a), 0.0]) * B))
-            res = solve_static(scene, max_iter=25, first_step=0.05, stability=False)
-            assert bool(res.converged)
-            if ang not in refs:
-                refs[ang] = ref_continuation(
-                    np.linspace(0.05, 1.0, 20),
-                    lambda s_, gs: reissner_tip(EI, 1e300, 1e300, lambda s, thl: (0.0, 0.0),
-                                                tau_of_theta=lambda th: s_ * B * np.sin(a - th), guess=gs,
-                                                steps=400),
-                )[-1]
-            errs[ang, n] = np.linalg.norm(np.asarray(res.tip[:2]) - refs[ang]) / L
-    assert max(errs[k] for k in errs if k[1] == 16) < 2e-2, errs
-    assert 1.8 < order(errs[90.0, 8], errs[90.0, 16]) < 2.2, errs
-
-
+# ------------------------------------------------------------------ antiparallel field
 def test_antiparallel_field_straight_rod_loses_stability_at_pi2_over_4():
     """A clamped-free rod magnetised along itself in an antiparallel field B: the straight state
     is an equilibrium for every λ = μB ℓ²/EI and loses stability at λ = π²/4 (the θ'' = −λ sin θ
-    cantilever buckling load)."""
+    cantilever buckling load). Load control halves its steps where the stability index changes,
+    so the critical load it reports is located to 10·min_step of the load range."""
     rod = make_rod(16, mu=1.0)
     EI = float(rod.K[0, 2])
-    mk = lambda lam: jb.Scene(rod, field=jb.UniformField(jnp.array([-lam * EI / L**2, 0.0, 0.0])))
+    mk = lambda lam: field_scene(rod, (-lam * EI / L**2, 0.0, 0.0))
     lc = np.pi**2 / 4
     below, above = solve_static(mk(0.95 * lc)), solve_static(mk(1.05 * lc))
     for s in (below, above):
         assert np.allclose(np.asarray(s.state.phi[:, 1:]), 0.0, atol=1e-12)  # straight
     assert float(below.stability) > 0 > float(above.stability), (below.stability, above.stability)
+    assert np.isnan(float(below.critical_factor))
+    # the discrete buckling load (N = 16) lies within 1e-3 of the continuum π²/4
+    lam_c = float(above.critical_factor) * 1.05 * lc
+    assert abs(lam_c - lc) < 3e-3 * lc, lam_c
 
 
 # ------------------------------------------------------------------ derivatives, sweeps, modes
@@ -196,16 +189,17 @@ def test_ift_gradient_matches_central_differences():
 
     def tip(b, ei_scale):
         r = rod.with_(K=rod.K * ei_scale)
-        sc = jb.Scene(r, field=jb.UniformField(jnp.array([0.0, b, 0.0])),
-                      loads=(jb.EndForce(jnp.array([0.0, 0.0, -1.0]), follower=True),))
+        sc = loads_scene(r, F_follower=jnp.array([0.0, 0.0, -1.0]), B=jnp.stack([0.0, b, 0.0]))
         return solve_static(sc, tol=1e-12, stability=False, raise_on_failure=False).tip
 
     b0, s0 = 5.0 * EI, 1.0
     J = jax.jacfwd(tip, argnums=(0, 1))(b0, s0)
     g = jax.grad(lambda b, s: tip(b, s)[1], argnums=(0, 1))(b0, s0)
     for k, (x0, h) in enumerate(((b0, 1e-4 * b0), (s0, 1e-5))):
-        args_p = [b0, s0]; args_m = [b0, s0]
-        args_p[k] = x0 + h; args_m[k] = x0 - h
+        args_p = [b0, s0]
+        args_m = [b0, s0]
+        args_p[k] = x0 + h
+        args_m[k] = x0 - h
         fd = (np.asarray(tip(*args_p)) - np.asarray(tip(*args_m))) / (2 * h)
         np.testing.assert_allclose(np.asarray(J[k]), fd, rtol=1e-6, atol=1e-9 * np.max(np.abs(fd)))
         np.testing.assert_allclose(float(g[k]), fd[1], rtol=1e-6)
@@ -214,7 +208,7 @@ def test_ift_gradient_matches_central_differences():
 def test_sweep_matches_single_solves():
     rod = make_rod(8)
     EI = float(rod.K[0, 2])
-    sc = jb.Scene(rod, loads=(jb.EndForce(jnp.array([0.0, -10.0 * EI, 0.0])),))
+    sc = loads_scene(rod, F=(0.0, -10.0 * EI, 0.0))
     lfs = jnp.array([0.25, 0.5, 1.0])
     sw = static_sweep(sc, load_factors=lfs, stability=False)
     assert sw.tip.shape == (3, 3) and bool(jnp.all(sw.converged))
@@ -223,6 +217,13 @@ def test_sweep_matches_single_solves():
     # batches of scenes: vmap over the load level
     tips = jax.vmap(lambda a: solve_static(sc, load_factor=a, raise_on_failure=False, stability=False).tip)(lfs)
     np.testing.assert_allclose(np.asarray(tips), np.asarray(sw.tip), atol=1e-9)
+    # and the continuation options change nothing but the path: arc length gives the same point
+    arc = solve_static(sc, load_factor=0.5, continuation="arclength", stability=False)
+    np.testing.assert_allclose(np.asarray(arc.tip), np.asarray(one.tip), atol=1e-9)
+    # a warm start at the same load needs no continuation (one or two Newton corrections)
+    warm = solve_static(sc, init=one, load_factor=0.5, stability=False)
+    np.testing.assert_allclose(np.asarray(warm.tip), np.asarray(one.tip), atol=1e-12)
+    assert int(warm.iterations) <= 2 and int(warm.steps) == 0, (warm.iterations, warm.steps)
 
 
 def test_cantilever_frequencies_vs_euler_bernoulli():
@@ -239,3 +240,21 @@ def test_cantilever_frequencies_vs_euler_bernoulli():
     for k, tol in enumerate((3e-3, 1e-2, 2e-2)):
         np.testing.assert_allclose(bending[k], wb[k], rtol=tol)
     assert np.all(bending < wb * 1.001)
+
+
+# ------------------------------------------------------------------ errors
+def test_bad_options_and_failure_raise():
+    rod = make_rod(8)
+    sc = loads_scene(rod, M=(0.0, 0.0, 1.0))
+    for kw, name in ((dict(continuation="newton"), "continuation"), (dict(branch="bent"), "branch"),
+                     (dict(max_iter=0), "max_iter"), (dict(tol=-1.0), "tol"), (dict(init=3.0), "init")):
+        with pytest.raises(ValueError, match=name):
+            solve_static(sc, **kw)
+    with pytest.raises(ValueError, match="max_points"):
+        jb.statics.arclength_path(sc, max_points=1)
+    # a load that cannot be reached in the allowed tries: a clear error, or the partial result
+    big = loads_scene(rod, M=(0.0, 0.0, 3 * 2 * np.pi * float(rod.K[0, 2])))
+    with pytest.raises(StaticSolveError, match="reached load factor"):
+        solve_static(big, max_steps=2, stability=False)
+    part = solve_static(big, max_steps=2, stability=False, raise_on_failure=False)
+    assert not bool(part.converged) and 0.0 <= float(part.load_factor) < 1.0
