@@ -24,6 +24,10 @@ def _solve_small(J, r):
     solves, vmapped over nodes and batch — so no LAPACK call is emitted there (batched LAPACK
     getrf from several virtual CPU devices was seen to deadlock XLA's CPU runtime)."""
     if J.shape == (3, 3):
+        # normalised first: det of a raw 3×3 of tiny rotary inertias (~1e-12) underflows in float32
+        scale = jnp.max(jnp.abs(J))
+        scale = jnp.where(scale > 0, scale, 1.0)
+        J, r = J / scale, r / scale
         a, b, c = J[0], J[1], J[2]
         adjT = jnp.stack([jnp.cross(b, c), jnp.cross(c, a), jnp.cross(a, b)], -1)  # adj(J) = [b×c, c×a, a×b]ᵀᵀ
         det = jnp.dot(a, jnp.cross(b, c))
