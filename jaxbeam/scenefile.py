@@ -526,13 +526,18 @@ def _rest_shape(V, rs, p, N):
         if P is not None and np.any(np.linalg.norm(np.diff(np.asarray(P), axis=0), axis=1) == 0):
             V.err(f"{p}.positions", P, "distinct consecutive nodes (no zero-length element)")
         if "frames" in rs:
-            F = V.array(rs, "frames", p, [(M, 3, 3)])
-            if F is not None:
-                a = np.asarray(F)
-                if np.max(np.abs(np.einsum("nji,njk->nik", a, a) - np.eye(3))) > 1e-9 or np.any(np.abs(np.linalg.det(a) - 1) > 1e-9):
-                    F = V.err(f"{p}.frames", F, "rotation matrices (orthogonal, det +1)")
-            o["frames"] = F
+            o["frames"] = _rotations(V, V.array(rs, "frames", p, [(M, 3, 3)]), f"{p}.frames")
     return o
+
+
+def _rotations(V, R, path):
+    """``R`` (a validated (K, 3, 3) nested list or None) if every matrix is a rotation, else an error."""
+    if R is None:
+        return None
+    a = np.asarray(R)
+    if np.max(np.abs(np.einsum("nji,njk->nik", a, a) - np.eye(3))) > 1e-9 or np.any(np.abs(np.linalg.det(a) - 1) > 1e-9):
+        return V.err(path, R, "rotation matrices (orthogonal, det +1)")
+    return R
 
 
 def _motion(V, m, p):
@@ -544,12 +549,7 @@ def _motion(V, m, p):
         V.err(f"{p}.times", t, "at least 2 strictly increasing times in s")
     o = {"times": t, "positions": V.array(m, "positions", p, [(K, 3)])}
     if "rotations" in m:
-        R = V.array(m, "rotations", p, [(K, 3, 3)])
-        if R is not None:
-            a = np.asarray(R)
-            if np.max(np.abs(np.einsum("nji,njk->nik", a, a) - np.eye(3))) > 1e-9 or np.any(np.abs(np.linalg.det(a) - 1) > 1e-9):
-                R = V.err(f"{p}.rotations", R, "rotation matrices (orthogonal, det +1)")
-        o["rotations"] = R
+        o["rotations"] = _rotations(V, V.array(m, "rotations", p, [(K, 3, 3)]), f"{p}.rotations")
     return o
 
 
