@@ -32,6 +32,9 @@ P0 = {"EI": jnp.array([1.0, 1.2, 0.9, 1.1]), "field": jnp.array([[0.0, 0.0, 0.02
 
 @pytest.mark.parametrize("kind", ["genalpha", "midpoint"])
 def test_implicit_rollout_gradient_matches_fd(kind):
+    """Reverse mode (generalized-α) and forward mode (midpoint) against central differences. One
+    compilation per integrator: the difference quotients reuse the differentiated function's
+    primal output (a rollout of either integrator costs ~10⁴ HLO ops; each compilation ≈ 15–40 s)."""
     integ = (jb.GeneralizedAlpha(DT, rho_inf=0.8) if kind == "genalpha"
              else jb.ImplicitMidpoint(DT, rtol=1e-13, atol=1e-15))
 
@@ -39,17 +42,21 @@ def test_implicit_rollout_gradient_matches_fd(kind):
         sol = jb.simulate(build(p), integ, t1=T1, ts=[T1 / 2, T1], checkpoint=False)
         return jnp.sum(sol.tip * jnp.array([0.3, -0.5, 1.0])) / 0.05
 
-    f = jax.jit(loss)
-    g = jax.jit(jax.grad(loss))(P0)
     key = jax.random.PRNGKey(zlib.crc32(kind.encode()))
     keys = jax.random.split(key, len(P0))
     d = {k: 0.1 * jnp.abs(v) * jax.random.normal(kk, v.shape) + 1e-3 * (v == 0) * jax.random.normal(kk, v.shape)
          for (k, v), kk in zip(P0.items(), keys)}
-    _, jv = jax.jit(lambda dd: jax.jvp(loss, (P0,), (dd,)))(d)
-    rev = sum(jnp.vdot(g[k], d[k]) for k in P0)
+    if kind == "genalpha":
+        vg = jax.jit(jax.value_and_grad(loss))
+        f = lambda p: vg(p)[0]
+        g = vg(P0)[1]
+        deriv = sum(jnp.vdot(g[k], d[k]) for k in P0)
+    else:
+        fj = jax.jit(lambda p, dd: jax.jvp(loss, (p,), (dd,)))
+        f = lambda p: fj(p, d)[0]
+        deriv = fj(P0, d)[1]
     step = lambda e: jax.tree.map(lambda a, b: a + e * b, P0, d)
     c = lambda e: (f(step(e)) - f(step(-e))) / (2 * e)
     fd = (4 * c(5e-3) - c(1e-2)) / 3
     assert abs(float(fd)) > 1e-6
-    assert abs(float(rev - fd)) <= 1e-6 * abs(float(fd)), (float(rev), float(fd))
-    assert abs(float(jv - fd)) <= 1e-6 * abs(float(fd)), (float(jv), float(fd))
+    assert abs(float(deriv - fd)) <= 1e-6 * abs(float(fd)), (float(deriv), float(fd))

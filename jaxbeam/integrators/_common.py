@@ -148,16 +148,22 @@ def _wnorm_max(x, w):
     return jnp.max(jnp.abs(x * w))
 
 
-def _increment_loop(residual, x0, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step):
+def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, accept):
+    """Newton from ``x0s[0]``; when that attempt ends unconverged (or converged to a solution
+    ``accept`` refuses) and a second guess ``x0s[1]`` is given, once more from it — in the same
+    loop, so the solver appears once in the compiled program."""
+    x0 = x0s[0]
     dtype = x0.dtype
     tiny = jnp.finfo(dtype).tiny
+    n_att = len(x0s)
+    ok_of = (lambda x: jnp.asarray(True)) if accept is None else accept
 
     def cond(c):
-        x, k, dn, done, lin = c
-        return (~done) & (k < max_iter) & lin
+        x, k, ka, dn, done, lin, att = c
+        return (~done) & (ka < max_iter) & lin
 
     def body(c):
-        x, k, _, _, lin = c
+        x, k, ka, _, _, lin, att = c
         J = assemble_block_tridiagonal(lambda d: residual(d, args), x)
         r = residual(x, args)
         f, ok = _factor(J, lin_rtol)
@@ -197,26 +203,38 @@ def _increment_loop(residual, x0, args, w, rtol, atol, max_iter, ls_steps, lin_r
             a = one
         a = jnp.minimum(a, max_step / jnp.maximum(dn, tiny))  # trust region on max|w·δx|
         x = x + a * dx
-        return x, k + 1, dn, quad, lin & ok
+        out = (x, k + 1, ka + 1, dn, quad, lin & ok, att)
+        if n_att == 1:
+            return out
+        ended = quad | ~ok | (ka + 1 >= max_iter)  # this attempt stops now ...
+        failed = ended & ~(quad & ok & jnp.all(jnp.isfinite(x)) & ok_of(x))  # ... without a solution
+        restart = failed & (att == 0)
+        fresh = (x0s[1], k + 1, jnp.asarray(0), jnp.asarray(jnp.inf, dtype), jnp.asarray(False), jnp.asarray(True),
+                 jnp.asarray(1))
+        return jax.tree.map(lambda u, v: jnp.where(restart, u, v), fresh, out)
 
-    init = (x0, jnp.asarray(0), jnp.asarray(jnp.inf, dtype), jnp.asarray(False), jnp.asarray(True))
-    x, k, dn, done, lin = jax.lax.while_loop(cond, body, init)
-    conv = done & lin & jnp.all(jnp.isfinite(x))
+    init = (x0, jnp.asarray(0), jnp.asarray(0), jnp.asarray(jnp.inf, dtype), jnp.asarray(False), jnp.asarray(True),
+            jnp.asarray(0))
+    x, k, _, dn, done, lin, _ = jax.lax.while_loop(cond, body, init)
+    conv = done & lin & jnp.all(jnp.isfinite(x)) & ok_of(x)
     rel = dn / jnp.maximum(_wnorm_max(x, w), tiny)
     return x, NewtonStats(k, jnp.where(jnp.isfinite(dn), dn, jnp.inf), conv, lin), rel
 
 
-@_partial(jax.custom_jvp, nondiff_argnums=(0, 4, 5, 6, 7, 8, 9, 10))
-def _increment_solve(residual, x0, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step):
-    x, st, _ = _increment_loop(residual, x0, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step)
+@_partial(jax.custom_jvp, nondiff_argnums=(0, 4, 5, 6, 7, 8, 9, 10, 11))
+def _increment_solve(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, accept):
+    x, st, _ = _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step,
+                               accept)
     return x, st
 
 
 @_increment_solve.defjvp
-def _increment_solve_jvp(residual, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, primals, tangents):
-    x0, args, w = primals
+def _increment_solve_jvp(residual, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, accept, primals,
+                         tangents):
+    x0s, args, w = primals
     _, dargs, _ = tangents
-    x, st = _increment_solve(residual, x0, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step)
+    x, st = _increment_solve(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step,
+                             accept)
     J = assemble_block_tridiagonal(lambda d: residual(d, args), x)
     _, dr = jax.jvp(lambda a: residual(x, a), (args,), (dargs,))
     dx, _ = block_tridiagonal_solve(J, -dr, rtol=lin_rtol)
@@ -225,7 +243,8 @@ def _increment_solve_jvp(residual, rtol, atol, max_iter, ls_steps, lin_rtol, nat
     return (x, st), (dx, zero_st)
 
 
-def newton_increment(residual, x0, args, weights, *, rtol=1e-10, atol=1e-12, max_iter=25, ls_steps=8, lin_rtol=0.0, natural=False, max_step=float("inf")):
+def newton_increment(residual, x0, args, weights, *, rtol=1e-10, atol=1e-12, max_iter=25, ls_steps=8, lin_rtol=0.0,
+                     natural=False, max_step=float("inf"), fallback=None, accept=None):
     """Newton's method for ``residual(x, args) = 0`` (x (n, b), nearest-neighbour coupled) that
     stops on the size of the Newton correction, not of the residual:
 
@@ -235,8 +254,13 @@ def newton_increment(residual, x0, args, weights, *, rtol=1e-10, atol=1e-12, max
     (the Newton steps are invariant under row scaling; a residual norm is not a usable test for
     stiff rods, where the round-off floor of the stiff rows lies far above any accuracy the soft
     modes need). Damping: backtracking on the 2-norm of the (row-scaled) residual, or with
-    ``natural=True`` Deuflhard's natural-monotonicity test on the simplified Newton correction. Returns ``(x, NewtonStats)`` with
-    ``residual`` = last correction max|w·δx|. Differentiable in ``args`` (IFT)."""
+    ``natural=True`` Deuflhard's natural-monotonicity test on the simplified Newton correction.
+    ``fallback``: a second initial guess, tried (in the same compiled loop, with another
+    ``max_iter``) when the first attempt fails or ends at a solution that ``accept(x)`` (a
+    traceable predicate, e.g. "on the principal branch") refuses; ``iterations`` counts both.
+    Returns ``(x, NewtonStats)`` with ``residual`` = last correction max|w·δx|. Differentiable in
+    ``args`` (IFT)."""
     w = jnp.broadcast_to(jnp.asarray(weights, x0.dtype), x0.shape)
-    return _increment_solve(residual, x0, args, jax.lax.stop_gradient(w), float(rtol), float(atol), int(max_iter),
-                            int(ls_steps), float(lin_rtol), bool(natural), float(max_step))
+    x0s = (x0,) if fallback is None else (x0, fallback)
+    return _increment_solve(residual, x0s, args, jax.lax.stop_gradient(w), float(rtol), float(atol), int(max_iter),
+                            int(ls_steps), float(lin_rtol), bool(natural), float(max_step), accept)

@@ -153,6 +153,11 @@ def _constrained_acceleration(scene, state, t, bh2):
     return K.unpack(y, off)[0]
 
 
+def _principal(x):
+    """A Newton solution on the principal branch of exp (|Δθ| < π, where exp is one-to-one)."""
+    return jnp.max(jnp.linalg.norm(x[:, 3:6], axis=-1)) < jnp.pi
+
+
 def _weights(rod):
     """Units of the increment test: translations in rod lengths, rotations in radians."""
     return jnp.concatenate([jnp.full((3,), 1.0 / rod.length), jnp.ones((3,), rod.h.dtype)])
@@ -245,30 +250,19 @@ class GeneralizedAlpha(AbstractIntegrator):
         if constrained:
             w = jnp.concatenate([w, jnp.ones((3,), w.dtype)])
 
-        # predictor a_{n+1} = a_n; if Newton fails from it, retry from constant velocity
-        def solve(gs, a_, vd_):
+        # predictor a_{n+1} = a_n; if Newton fails from it, a retry from constant velocity (one
+        # Newton loop with a fallback guess: the solver is compiled once, not twice)
+        def guess(gs):
             gs = C.prescribe_increment(scene, state, gs, t1, reference)
-            if constrained:
-                gs = K.pack(gs, lam_n, off)
-            args = (scene, state, a_, vd_, t1, h, coef, gs)
-            dq, ns = C.newton_increment(
-                _residual_constrained if constrained else _residual, gs, args, w, rtol=self.rtol,
-                atol=self.atol, max_iter=self.max_iter, ls_steps=self.ls_steps, lin_rtol=self.lin_rtol,
-                natural=self.line_search == "natural", max_step=self.max_step,
-            )
-            # converged on the principal branch (|Δθ| < π: exp is one-to-one there)
-            ok = ns.converged & (jnp.max(jnp.linalg.norm(dq[:, 3:6], axis=-1)) < jnp.pi)
-            return dq, eqx.tree_at(lambda s: s.converged, ns, ok), a_, vd_
+            return K.pack(gs, lam_n, off) if constrained else gs
 
-        def retry(prev, make):
-            dq, ns, a_, vd_ = prev
-            nxt = jax.lax.cond(ns.converged, lambda: prev, make)
-            return nxt[0], eqx.tree_at(lambda s: s.iterations, nxt[1], nxt[1].iterations + jnp.where(
-                ns.converged, 0, ns.iterations)), nxt[2], nxt[3]
-
-        res = solve(h * V_n + h * h * 0.5 * a_n, a_n, vd_n)
-        res = retry(res, lambda: solve(h * V_n, a_n, vd_n))
-        dq, ns, a_n, vd_n = res
+        args = (scene, state, a_n, vd_n, t1, h, coef, guess(h * V_n + h * h * 0.5 * a_n))
+        dq, ns = C.newton_increment(
+            _residual_constrained if constrained else _residual, args[-1], args, w, rtol=self.rtol,
+            atol=self.atol, max_iter=self.max_iter, ls_steps=self.ls_steps, lin_rtol=self.lin_rtol,
+            natural=self.line_search == "natural", max_step=self.max_step, fallback=guess(h * V_n),
+            accept=_principal,
+        )
         if constrained:
             dq, lam1 = K.unpack(dq, off)
         a1, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g, b)
