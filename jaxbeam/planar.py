@@ -24,11 +24,20 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import concrete
+from .boundary import DistributedForce, DistributedTorque, EndForce, EndMoment
 from .energy import dissipative_forces, gravity_energy, magnetic_energy
 from .integrators.base import AbstractIntegrator, StepStats
 from .scene import RodState, Scene
 
-__all__ = ["PlanarLGVI", "check_planar", "embed_planar", "planar_coordinates", "planar_elastic_energy"]
+__all__ = [
+    "PlanarLGVI",
+    "check_planar",
+    "embed_planar",
+    "planar_angles",
+    "planar_coordinates",
+    "planar_elastic_energy",
+    "planar_forces",
+]
 
 
 def _rot_y(theta):
@@ -43,10 +52,20 @@ def embed_planar(xz, theta):
     return phi, _rot_y(theta)
 
 
+def planar_angles(R):
+    """Rotation angles θ (N+1,) about +y of in-plane rotations ``R`` (N+1, 3, 3), unwrapped along
+    the rod: θ_0 in (−π, π] and every θ_{j+1} − θ_j in (−π, π] (the relative rotation the 3D
+    model's ``log(R_jᵀR_{j+1})`` sees), so a rod curled through more than π has no 2π jumps."""
+    th = jnp.arctan2(R[:, 0, 2], R[:, 0, 0])
+    two_pi = 2 * jnp.pi
+    k = jnp.round((th[1:] - th[:-1]) / two_pi)
+    return th - two_pi * jnp.concatenate([jnp.zeros((1,), th.dtype), jnp.cumsum(k)])
+
+
 def planar_coordinates(state: RodState):
-    """``(xz, θ, v_xz, ω_y)`` of an in-plane 3D state (θ = rotation angle about +y)."""
-    theta = jnp.arctan2(state.R[:, 0, 2], state.R[:, 0, 0])
-    return state.phi[:, (0, 2)], theta, state.v[:, (0, 2)], state.omega[:, 1]
+    """``(xz, θ, v_xz, ω_y)`` of an in-plane 3D state (θ = rotation angle about +y, unwrapped
+    along the rod as :func:`planar_angles`)."""
+    return state.phi[:, (0, 2)], planar_angles(state.R), state.v[:, (0, 2)], state.omega[:, 1]
 
 
 def planar_elastic_energy(rod, xz, theta):
@@ -89,7 +108,10 @@ def planar_forces(scene, xz, theta, t):
 
 def check_planar(scene: Scene, atol=1e-12):
     """Raise ``ValueError`` naming the part of ``scene`` that is not planar in x–z (rest shape,
-    rest frames, gravity, a uniform field or the magnetisation out of plane)."""
+    rest frames, gravity, a uniform field, the magnetisation or a load out of plane: a force along
+    y or a moment/torque about x or z of an :class:`EndForce`, :class:`DistributedForce`,
+    :class:`EndMoment` or :class:`DistributedTorque`). Returns ``scene``. Loads of other types and
+    non-uniform fields are not checked (the planar model uses their in-plane projection)."""
     if scene.constraint is not None:
         raise ValueError("the planar model does not support constraint=Inextensible(); use the 3D "
                          "GeneralizedAlpha or ImplicitMidpoint for the Kirchhoff rod")
@@ -105,6 +127,15 @@ def check_planar(scene: Scene, atol=1e-12):
         vals["gravity (y component)"] = concrete(jnp.asarray(scene.gravity)[1])
     if scene.field is not None and hasattr(scene.field, "b"):
         vals["field.b (y component)"] = concrete(scene.field.b[1])
+    for i, load in enumerate(scene.loads):
+        if isinstance(load, EndForce):
+            vals[f"loads[{i}] (EndForce.force y component)"] = concrete(jnp.asarray(load.force)[..., 1])
+        elif isinstance(load, DistributedForce):
+            vals[f"loads[{i}] (DistributedForce.f y component)"] = concrete(jnp.asarray(load.f)[..., 1])
+        elif isinstance(load, EndMoment):
+            vals[f"loads[{i}] (EndMoment.moment x/z components)"] = concrete(jnp.asarray(load.moment)[..., (0, 2)])
+        elif isinstance(load, DistributedTorque):
+            vals[f"loads[{i}] (DistributedTorque.tau x/z components)"] = concrete(jnp.asarray(load.tau)[..., (0, 2)])
     for name, v in vals.items():
         if v is not None and np.max(np.abs(v)) > atol:
             raise ValueError(f"scene is not planar in the x–z plane: {name} is non-zero (max {np.max(np.abs(v)):.3g})")

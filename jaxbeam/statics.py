@@ -51,6 +51,16 @@ a generalised force ``η·w_j·v_j`` along the critical eigenvector ``v`` of the
 the imperfection is removed by continuation in ``η`` at the full load. All passes run in one
 compiled loop (a ``lax.scan`` over the three phases).
 
+**Planar model.** ``model="planar"`` solves an in-plane scene (:func:`jaxbeam.planar.check_planar`)
+with the planar reduced model: 3 unknowns per node ``(dx, dz, dθ_y)``, retracted as
+``φ + (dx, 0, dz)``, ``R exp(dθ_y e_y)``, and the residual of :func:`jaxbeam.planar.planar_forces`
+(the gradient of the planar potential plus the projected loads, scaled as above), so the
+Jacobian has 3×3 blocks and ``3·min(N+1, 3)`` coloured JVPs. The machinery below is generic in
+a static *layout* (:class:`_Layout`: block size, number of position components, retraction, free
+mask, z weights, scaled residual); the base configuration is the embedded 3D ``(φ, R)`` for both,
+so results, paths and derivatives have the same form. Its stability index and ``stability``
+see in-plane perturbations only.
+
 **Derivatives.** The result is attached to the scene by the implicit function theorem at the
 reached parameter (:func:`_implicit`, using the loop's last Jacobian), never through the
 iterations. A dead end moment's body torque ``R_Nᵀ M`` is exact for any rotation; continuation
@@ -71,6 +81,7 @@ import numpy as np
 
 from .blocktri import BlockTridiagonal, _BlockLU, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
 from .boundary import AbstractLoad, DistributedForce, EndForce
+from ._checks import concrete
 from .energy import applied_forces, internal_forces
 from .fields import AbstractField
 from .lie import exp_so3
@@ -220,10 +231,101 @@ def _raw_residual(scene, phi, R, t):
     return jnp.where(pf, -f, 0.0), jnp.where(rf, -tau, 0.0)
 
 
-def _make_residual(static, t):
+def _zscale(rod, dtype):
+    """Weights taking an increment (dφ, dθ) to the dimensionless z = (dφ/ℓ, dθ)."""
+    L = jax.lax.stop_gradient(rod.length)
+    return jnp.concatenate([jnp.full((3,), 1.0, dtype) / L, jnp.ones((3,), dtype)])
+
+
+class _Layout:
+    """The unknowns of a static problem (a static, hashable description shared by the
+    continuation, Jacobian, LU, IFT and stability machinery): ``b`` unknowns per node, the first
+    ``npos`` of them positions, the rest rotations. The base configuration is always the 3D
+    ``(φ, R)``. Subclasses give the retraction ``base + δ → base``, the free mask ``(N+1, b)``, the
+    weights to the dimensionless ``z`` and the scaled residual at a configuration."""
+
+    name = ""
+    b = 0
+    npos = 0
+
+    def __repr__(self):
+        return f"_Layout({self.name!r})"
+
+
+class _Layout3D(_Layout):
+    """The full model: ``(dφ, dθ)`` per node, retraction ``φ + dφ, R exp(hat(dθ))``."""
+
+    name, b, npos = "3d", 6, 3
+
+    def retract(self, base, delta):
+        return _retract(base, delta)
+
+    def free(self, scene):
+        return _free6(scene)
+
+    def zscale(self, rod, dtype):
+        return _zscale(rod, dtype)
+
+    def residual(self, scene, base, delta, free, t):
+        """Scaled residual (−f ℓ²/EI, −τ ℓ/EI) at the base retracted by the free increments."""
+        phi, R = _retract(base, jnp.where(free, delta, 0.0))
+        L, EI = _scales(scene.rod)
+        f, tau = applied_forces(scene, phi, R, t)
+        return jnp.concatenate([-f * (L * L / EI), -tau * (L / EI)], -1)
+
+
+class _LayoutPlanar(_Layout):
+    """The planar reduced model (:mod:`jaxbeam.planar`): ``(dx, dz, dθ_y)`` per node on an in-plane
+    base, retraction ``φ + (dx, 0, dz), R exp(dθ_y e_y)``; the residual is the planar model's
+    (:func:`~jaxbeam.planar.planar_forces`: gradient of the planar potential plus projected loads)."""
+
+    name, b, npos = "planar", 3, 2
+
+    def retract(self, base, delta):
+        phi, R = base
+        dphi = jnp.stack([delta[:, 0], jnp.zeros_like(delta[:, 0]), delta[:, 1]], -1)
+        return phi + dphi, R @ _planar_mod()._rot_y(delta[:, 2])
+
+    def free(self, scene):
+        pf, rf = scene.position_free(), scene.rotation_free()
+        return np.stack([pf, pf, rf], 1)
+
+    def zscale(self, rod, dtype):
+        L = jax.lax.stop_gradient(rod.length)
+        return jnp.concatenate([jnp.full((2,), 1.0, dtype) / L, jnp.ones((1,), dtype)])
+
+    def residual(self, scene, base, delta, free, t):
+        """Scaled residual (−f_xz ℓ²/EI, −τ_y ℓ/EI) of the planar model at ``base + δ``."""
+        pl = _planar_mod()
+        phi, R = base
+        d = jnp.where(free, delta, 0.0)
+        xz = phi[:, (0, 2)] + d[:, :2]
+        theta = pl.planar_angles(R) + d[:, 2]
+        L, EI = _scales(scene.rod)
+        f, tau = pl.planar_forces(scene, xz, theta, t)
+        return jnp.concatenate([-f * (L * L / EI), -tau[:, None] * (L / EI)], -1)
+
+
+def _planar_mod():
+    from . import planar
+
+    return planar
+
+
+_LAYOUTS = {"3d": _Layout3D(), "planar": _LayoutPlanar()}
+
+
+def _layout_of(model):
+    if not isinstance(model, str) or model not in _LAYOUTS:
+        raise ValueError(f"model must be '3d' or 'planar'; got {model!r}")
+    return _LAYOUTS[model]
+
+
+def _make_residual(static, t, layout=_LAYOUTS["3d"]):
     """``residual(delta, base, args)`` of the homotopy, ``args = (pA, pB, lam)`` with
-    ``pX = (scene leaves, imperfection (N+1, 6))`` interpolated linearly in ``lam``; and
-    ``scene_of(args)``. The imperfection is a generalised force in scaled residual units."""
+    ``pX = (scene leaves, imperfection (N+1, b))`` interpolated linearly in ``lam``; and
+    ``scene_of(args)``. The imperfection is a generalised force in scaled residual units.
+    ``layout``: the unknowns (:class:`_Layout`)."""
 
     def interp(args):
         pA, pB, lam = args
@@ -235,23 +337,14 @@ def _make_residual(static, t):
     def residual(delta, base, args):
         dyn, imp = interp(args)
         scene = eqx.combine(dyn, static)
-        free = jnp.asarray(_free6(scene))
+        free = jnp.asarray(layout.free(scene))
         # constrained increments do not enter the configuration (their rows are δ = 0), so the
         # Jacobian has no free-row/constrained-column coupling: on the free dofs it is the
         # tangent stiffness, symmetric after column scaling for conservative loads
-        phi, R = _retract(base, jnp.where(free, delta, 0.0))
-        L, EI = _scales(scene.rod)
-        f, tau = applied_forces(scene, phi, R, t)
-        r = jnp.concatenate([-f * (L * L / EI), -tau * (L / EI)], -1) - imp
+        r = layout.residual(scene, base, delta, free, t) - imp
         return jnp.where(free, r, delta)
 
     return residual, scene_of
-
-
-def _zscale(rod, dtype):
-    """Weights taking an increment (dφ, dθ) to the dimensionless z = (dφ/ℓ, dθ)."""
-    L = jax.lax.stop_gradient(rod.length)
-    return jnp.concatenate([jnp.full((3,), 1.0, dtype) / L, jnp.ones((3,), dtype)])
 
 
 def _tol(tol, rod):
@@ -290,14 +383,14 @@ def _jacobian(fn, x, lam):
     return y, J, rl
 
 
-def _positions_only(J):
-    """``J`` with the rotation rows and columns replaced by the identity (the position
-    sub-problem at fixed rotations)."""
+def _positions_only(J, npos=3):
+    """``J`` with the rotation rows and columns (all but the first ``npos`` of a block) replaced
+    by the identity (the position sub-problem at fixed rotations)."""
     b = J.block_size
     keep = np.zeros((b, b), bool)
-    keep[:3, :3] = True
+    keep[:npos, :npos] = True
     rot = np.zeros((b, b))
-    rot[3:, 3:] = np.eye(b - 3)
+    rot[npos:, npos:] = np.eye(b - npos)
     rot = jnp.asarray(rot, J.dtype)
     return BlockTridiagonal(lower=jnp.where(keep, J.lower, 0.0), diag=jnp.where(keep, J.diag, rot),
                             upper=jnp.where(keep, J.upper, 0.0))
@@ -399,7 +492,7 @@ def _where(c, a, b):
 
 
 def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmetric, record=1,
-                  bounds=(-np.inf, np.inf), active=True, arclength=None):
+                  bounds=(-np.inf, np.inf), active=True, arclength=None, layout=_LAYOUTS["3d"]):
     """Path following in the homotopy ``residual(delta, base, (pA, pB, lam))`` from ``base0``, an
     equilibrium (or a guess, corrected first) at ``lam0``. One ``lax.while_loop``; every pass
     evaluates ``(r, J, ∂r/∂λ)`` once and solves ``J [a b] = −[r ∂r/∂λ]`` with one block LU.
@@ -408,19 +501,22 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
     ``Δs`` along the path; with ``record == 1`` until ``λ`` crosses ``target``, then a
     load-controlled solve at ``target``; with ``record = K > 1`` (arc-length only), K recorded
     points or until ``λ`` leaves ``bounds``. ``arclength`` (traced bool) overrides the option.
-    ``symmetric``: the problem is conservative (the stability index is then the inertia). Returns a dict: ``base``, ``lam``, ``J`` (at ``base``),
+    ``symmetric``: the problem is conservative (the stability index is then the inertia).
+    ``layout``: the unknowns (``b`` per node; ``zw`` (b,) their weights). Returns a dict: ``base``, ``lam``, ``J`` (at ``base``),
     ``res``, ``ok``, counters, ``crit`` and the recorded ``path``; on failure the last accepted
     point."""
     pA, pB = args0
     phi0, R0 = base0
     dtype = phi0.dtype
     n1 = phi0.shape[0]
-    d0 = jnp.zeros((n1, 6), dtype)
+    nb = layout.b
+    retract = layout.retract
+    d0 = jnp.zeros((n1, nb), dtype)
     one = jnp.ones((), dtype)
     tiny = jnp.finfo(dtype).tiny
-    zw = jnp.broadcast_to(zw, (n1, 6))
+    zw = jnp.broadcast_to(zw, (n1, nb))
     colscale = 1.0 / zw[0]  # J's columns times these: the dimensionless stiffness ∂r/∂z
-    posmask = jnp.asarray(np.tile(np.array([1, 1, 1, 0, 0, 0], dtype=bool), (n1, 1)))
+    posmask = jnp.asarray(np.tile(np.arange(nb) < layout.npos, (n1, 1)))
     lam0 = jnp.asarray(lam0, dtype)
     target = jnp.asarray(target, dtype)
     lo, hi = (jnp.asarray(b, dtype) for b in bounds)
@@ -436,8 +532,8 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
     def zmax(x):
         return jnp.max(jnp.abs(x * zw))
 
-    eye = jnp.broadcast_to(jnp.eye(6, dtype=dtype), (n1, 6, 6))
-    J0 = BlockTridiagonal(jnp.zeros((n1 - 1, 6, 6), dtype), eye, jnp.zeros((n1 - 1, 6, 6), dtype))
+    eye = jnp.broadcast_to(jnp.eye(nb, dtype=dtype), (n1, nb, nb))
+    J0 = BlockTridiagonal(jnp.zeros((n1 - 1, nb, nb), dtype), eye, jnp.zeros((n1 - 1, nb, nb), dtype))
     path0 = dict(lam=jnp.full((K,), jnp.nan, dtype), phi=jnp.broadcast_to(phi0, (K,) + phi0.shape),
                  R=jnp.broadcast_to(R0, (K,) + R0.shape), s=jnp.zeros((K,), dtype), rate=jnp.zeros((K,), dtype),
                  index=jnp.zeros((K,), jnp.int32), it=jnp.zeros((K,), jnp.int32), count=i0)
@@ -466,7 +562,7 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
         dlp = jnp.where(fixed, dlp, dlp * s)
         step = jnp.where(fixed, step, step * s)
         return {**c, "start": base_p, "lam_s": lam_p, "b_s": b, "tdir": tdir, "tnorm": tnorm, "step": step,
-                "fixed": fixed, "goal": goal, "base": _retract(base_p, dxp), "lam": lam_p + dlp, "xacc": dxp,
+                "fixed": fixed, "goal": goal, "base": retract(base_p, dxp), "lam": lam_p + dlp, "xacc": dxp,
                 "pred": dxp, "relax": T, "has_prev": F, "k": i0, "ls": i0, "a": one}
 
     def toward(lam_p, step):
@@ -475,7 +571,7 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
     def body(c):
         base, lam = c["base"], c["lam"]
         r, J, rl = _jacobian(lambda d, l: residual(d, base, (pA, pB, l)), d0, lam)
-        M = _where(c["relax"], _positions_only(J), J)
+        M = _where(c["relax"], _positions_only(J, layout.npos), J)
         f, lin_ok, index = _factor_index(M, colscale, symmetric)
         sol = _substitute(f, jnp.stack([jnp.where(c["relax"], -r * posmask, -r), -rl], -1))
         a_, b_ = sol[..., 0], sol[..., 1]
@@ -496,18 +592,18 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
         c = {**c, "evals": c["evals"] + 1}
 
         def do_relax(c):  # positions relaxed at fixed rotations after a predictor
-            return {**c, "base": _retract(base, a_ * posmask), "xacc": c["xacc"] + a_ * posmask, "relax": F}
+            return {**c, "base": retract(base, a_ * posmask), "xacc": c["xacc"] + a_ * posmask, "relax": F}
 
         def do_backtrack(c):  # the last correction did not shrink the next one: halve it
             a = 0.5 * c["a"]
-            return {**c, "base": _retract(c["prev_base"], a * c["prev_dx"]), "lam": c["prev_lam"] + a * c["prev_dl"],
+            return {**c, "base": retract(c["prev_base"], a * c["prev_dx"]), "lam": c["prev_lam"] + a * c["prev_dl"],
                     "xacc": c["prev_xacc"] + a * c["prev_dx"], "a": a, "ls": c["ls"] + 1}
 
         def do_newton(c):  # full step within the trust region
             a = jnp.minimum(one, opts.trust / jnp.maximum(zmax(dx), tiny))
             return {**c, "prev_base": base, "prev_lam": lam, "prev_xacc": c["xacc"], "prev_dx": dx, "prev_dl": dl,
                     "prev_n": nrm, "prev_res": res, "has_prev": T, "a": a, "ls": i0, "k": c["k"] + 1,
-                    "base": _retract(base, a * dx), "lam": lam + a * dl, "xacc": c["xacc"] + a * dx}
+                    "base": retract(base, a * dx), "lam": lam + a * dl, "xacc": c["xacc"] + a * dx}
 
         def do_fail(c):  # halve the step and predict again from the last accepted point
             load = c["fixed"] & ~arc  # a failed target solve of an arc-length run steps on by arc length
@@ -558,7 +654,7 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
                 # λ crossed the target: solve there, from the secant of the last step (the point
                 # beyond is not kept)
                 frac = (target - c["lam_s"]) / jnp.where(lam != c["lam_s"], lam - c["lam_s"], one)
-                cross = {**c, **upd, "fixed": T, "goal": target, "base": _retract(c["start"], frac * c["xacc"]),
+                cross = {**c, **upd, "fixed": T, "goal": target, "base": retract(c["start"], frac * c["xacc"]),
                          "lam": target, "xacc": frac * c["xacc"], "pred": frac * c["xacc"], "relax": T,
                          "has_prev": F, "k": i0, "ls": i0, "a": one}
                 nxt_a = _where(crossed, cross, {**nxt_a, **upd, **here})
@@ -593,26 +689,26 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
 
 
 # --------------------------------------------------------------------------- IFT attachment
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _implicit(static, base, args, J, t):
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _implicit(static, layout, base, args, J, t):
     """Identity on a converged ``base`` whose tangent w.r.t. the homotopy ``args`` is the IFT solve
     ``dδ = −J⁻¹ ∂r/∂args · dargs`` (``J`` the Jacobian at the solution, held constant). Every traced
     value is an argument (the residual is rebuilt from the non-array ``static`` inside the rule), so
     the rule captures nothing of an enclosing ``jit``; reverse mode transposes the tangent (a JVP of
     the residual and a block solve by ``custom_linear_solve``). Nothing is computed unless the
-    result is differentiated."""
+    result is differentiated. ``layout``: the unknowns (:class:`_Layout`)."""
     return base
 
 
 @_implicit.defjvp
-def _implicit_jvp(static, primals, tangents):
+def _implicit_jvp(static, layout, primals, tangents):
     base, args, J, t = primals
     dargs = tangents[1]
-    residual, _ = _make_residual(static, t)
-    d0 = jnp.zeros(base[0].shape[:-1] + (6,), base[0].dtype)
+    residual, _ = _make_residual(static, t, layout)
+    d0 = jnp.zeros(base[0].shape[:-1] + (layout.b,), base[0].dtype)
     _, dr = jax.jvp(lambda a: residual(d0, base, a), (args,), (dargs,))
     dd, _ = block_tridiagonal_solve(J, -dr, rtol=0.0)
-    _, dbase = jax.jvp(lambda d: _retract(base, d), (d0,), (dd,))
+    _, dbase = jax.jvp(lambda d: layout.retract(base, d), (d0,), (dd,))
     return base, dbase
 
 
@@ -645,42 +741,43 @@ def _smallest_mode(Ks, conservative):
     return jax.pure_callback(cb, shape, Ks, vmap_method="sequential")
 
 
-def _stability_from_jacobian(scene, J):
-    """``(stability, critical mode (N+1, 6) in z units, unit max-norm)`` from the scaled residual's
+def _stability_from_jacobian(scene, J, layout=_LAYOUTS["3d"]):
+    """``(stability, critical mode (N+1, b) in z units, unit max-norm)`` from the scaled residual's
     Jacobian ``J`` at an equilibrium: the dimensionless stiffness ``∂r/∂z`` on the free dofs, per
     unit length (``W^-½ K W^-½`` with ``W`` the nodal Voronoi weights over ℓ), so that its smallest
     eigenvalue approximates that of the continuum operator and does not scale with N."""
-    n1 = J.n_blocks
+    n1, nb, npos = J.n_blocks, layout.b, layout.npos
     L, _ = _scales(scene.rod)
-    free = _free6(scene).reshape(-1)
-    col = jnp.tile(jnp.concatenate([jnp.full((3,), L), jnp.ones((3,), J.dtype)]), n1)
-    w = jnp.repeat(jax.lax.stop_gradient(scene.rod.node_weights()) / L, 6)[free]
+    free = layout.free(scene).reshape(-1)
+    col = jnp.tile(jnp.concatenate([jnp.full((npos,), L), jnp.ones((nb - npos,), J.dtype)]), n1)
+    w = jnp.repeat(jax.lax.stop_gradient(scene.rod.node_weights()) / L, nb)[free]
     Ks = (J.to_dense() * col[None, :])[np.ix_(free, free)] / jnp.sqrt(w[:, None] * w[None, :])
     lam, v = _smallest_mode(Ks, _conservative(scene))
-    full = jnp.zeros((6 * n1,), J.dtype).at[np.nonzero(free)[0]].set(v / jnp.sqrt(w))
+    full = jnp.zeros((nb * n1,), J.dtype).at[np.nonzero(free)[0]].set(v / jnp.sqrt(w))
     i = jnp.argmax(jnp.abs(full))
     full = full / full[i]  # unit max-norm, largest component positive
-    return lam, full.reshape(n1, 6)
+    return lam, full.reshape(n1, nb)
 
 
 # --------------------------------------------------------------------------- solve core
 @eqx.filter_jit
-def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts):
+def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=_LAYOUTS["3d"]):
     """Continuation from scene A to scene B (a homotopy of their leaves), with the branch switch,
     the stability and the IFT attachment. One compiled continuation loop whatever the options: the
     three phases (the path; with ``branch="stable"`` and an unstable end point, the path again
-    with an imperfection along the critical mode; the imperfection removed) are a ``lax.scan``."""
-    residual, scene_of = _make_residual(static, t)
+    with an imperfection along the critical mode; the imperfection removed) are a ``lax.scan``.
+    ``layout``: the unknowns (:class:`_Layout`)."""
+    residual, scene_of = _make_residual(static, t, layout)
     sg = jax.lax.stop_gradient
     dtype = phi0.dtype
     n1 = phi0.shape[0]
-    z6 = jnp.zeros((n1, 6), dtype)
+    z6 = jnp.zeros((n1, layout.b), dtype)
     sceneB = eqx.combine(dB, static)
     tol = _tol(opts.tol, sceneB.rod)
-    zw = _zscale(sceneB.rod, dtype)
+    zw = layout.zscale(sceneB.rod, dtype)
     sdA, sdB = sg(dA), sg(dB)
     w = sg(sceneB.rod.node_weights() / sceneB.rod.length)
-    free = jnp.asarray(_free6(sceneB), dtype)
+    free = jnp.asarray(layout.free(sceneB), dtype)
     nan = jnp.full((), jnp.nan, dtype)
     same = jnp.all(jnp.asarray([jnp.all(a == b) for a, b in zip(jax.tree.leaves(sdA), jax.tree.leaves(sdB))]))
 
@@ -694,9 +791,9 @@ def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts):
         # identical end scenes (a warm start at the same load) need no continuation: start at λ = 1
         lam0 = jnp.where((i == 0) & same, 1.0, 0.0).astype(dtype)
         o = _continuation(residual, start, (pa, pb), lam0, 1.0, tol, opts, zw, symmetric=_conservative(sceneB),
-                          active=active, arclength=opts.arclength & (i != 2))
+                          active=active, arclength=opts.arclength & (i != 2), layout=layout)
         want = active & (opts.stability | (opts.switch & (i == 0)))
-        st, v = jax.lax.cond(want, lambda: _stability_from_jacobian(scene_of((pa, pb, o["lam"])), o["J"]),
+        st, v = jax.lax.cond(want, lambda: _stability_from_jacobian(scene_of((pa, pb, o["lam"])), o["J"], layout),
                              lambda: (nan, z6))
         g = jnp.where(i == 0, sg(opts.imperfection * v * w[:, None] * free), g)
         need = jnp.where(i == 0, opts.switch & o["ok"] & (st < 0), need)
@@ -714,7 +811,7 @@ def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts):
     lf = jnp.where(switched, lam_b[1], (1 - lam_f) * lam_b[0] + lam_f * lam_b[1])
     stab = jnp.where(opts.stability, jnp.where(switched, stabs[2], stabs[0]), nan)
     args = (pA, pB, lam_f)
-    phi, R = _implicit(static, sg(out["base"]), args, sg(out["J"]), sg(t))
+    phi, R = _implicit(static, layout, sg(out["base"]), args, sg(out["J"]), sg(t))
     scene = scene_of(args)
     n, m = internal_forces(scene.rod, phi, R)
     state = RodState(phi, R, jnp.zeros_like(phi), jnp.zeros_like(phi))
@@ -749,10 +846,43 @@ def _raise(res, what):
             "mesh; pass raise_on_failure=False to get the partial result.")
 
 
+def _model_layout(scene, model):
+    """The layout of ``model`` ('3d' or 'planar'); for 'planar' the scene is checked to be planar
+    (:func:`~jaxbeam.planar.check_planar`, which also refuses constrained scenes)."""
+    layout = _layout_of(model)
+    if layout.name == "planar":
+        if not isinstance(scene, Scene):
+            raise ValueError(f"scene must be a jaxbeam.Scene; got {type(scene).__name__}")
+        _planar_mod().check_planar(scene)
+    return layout
+
+
+def _planar_start(phi, R, L):
+    """An in-plane start ``(φ, R)`` re-embedded exactly in the x–z plane; ``ValueError`` naming
+    ``init`` if it is out of plane (concrete values only)."""
+    pl = _planar_mod()
+    y, Ry = concrete(phi[:, 1]), concrete(R[:, 1, :] - jnp.asarray([0.0, 1.0, 0.0], R.dtype))
+    Lc = concrete(L)
+    if y is not None and Lc is not None and np.max(np.abs(y)) > 1e-9 * float(Lc):
+        raise ValueError(f"init: model='planar' needs an initial configuration in the x–z plane; its y "
+                         f"positions reach {np.max(np.abs(y)):.3g}")
+    if Ry is not None and np.max(np.abs(Ry)) > 1e-9:
+        raise ValueError("init: model='planar' needs an initial configuration in the x–z plane; its rotations "
+                         f"are not about y (max |R e_y − e_y| = {np.max(np.abs(Ry)):.3g})")
+    return pl.embed_planar(phi[:, (0, 2)], pl.planar_angles(R))
+
+
+def _start_for(layout, scene, init, t):
+    phi0, R0 = _start(scene, init, t)
+    if layout.name == "planar":
+        phi0, R0 = _planar_start(phi0, R0, scene.rod.length)
+    return phi0, R0
+
+
 def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None, t=0.0, tol=1e-10,
                  max_iter=15, max_steps=200, first_step=0.25, min_step=1e-4, ls_steps=4, trust_region=1.0,
                  continuation="load", max_step=None, branch="path", imperfection=0.05, stability=True,
-                 raise_on_failure=True) -> StaticResult:
+                 raise_on_failure=True, model="3d") -> StaticResult:
     """Equilibrium of ``scene`` with its external loads (gravity, field, loads) scaled by
     ``load_factor``, by continuation from ``start_factor`` (default 0, or ``load_factor`` when
     ``init`` is given: a warm start) at time ``t`` (for loads with ``scale(t)``).
@@ -780,9 +910,20 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
     load: the result is the post-buckled branch, ``switched`` True. ``branch="path"`` (default)
     returns the equilibrium continued along the path, stable or not.
 
+    ``model="planar"``: the planar reduced model (:mod:`jaxbeam.planar`) of an in-plane scene
+    (checked by :func:`~jaxbeam.planar.check_planar`, which raises ``ValueError`` for a non-planar
+    or constrained scene): Newton on 3 unknowns per node ``(dx, dz, dθ_y)`` with 3×3 blocks and the
+    planar model's forces, instead of 6; the result is the same :class:`StaticResult` of the
+    embedded 3D state (the same equilibrium as the 3D solve, to round-off, and the same
+    derivatives). Its ``stability``, ``critical_factor`` and ``branch="stable"`` see **in-plane**
+    perturbations only: a planar equilibrium can be unstable out of plane (lateral–torsional
+    buckling, a rod in an antiparallel field); the 3D solve or :func:`natural_modes` tells.
+    ``init`` must then be in the x–z plane.
+
     Damping and drag are ignored. Differentiable (IFT) w.r.t. every floating-point leaf of
     ``scene`` and ``load_factor``. Jittable and vmappable with ``raise_on_failure=False``. Every
     option is traced: one compilation per scene structure and size serves all of them."""
+    layout = _model_layout(scene, model)
     if isinstance(scene, Scene) and getattr(scene, "constraint", None) is not None:
         from .statics_kirchhoff import static_result_kirchhoff
 
@@ -791,7 +932,7 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
                                        min_step=min_step, continuation=continuation, branch=branch,
                                        stability=stability, raise_on_failure=raise_on_failure)
     _check_scene(scene, "solve_static")
-    phi0, R0 = _start(scene, init, t)
+    phi0, R0 = _start_for(layout, scene, init, t)
     if start_factor is None:
         start_factor = 0.0 if init is None else load_factor
     dtype = scene.rod.dtype
@@ -805,7 +946,7 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
     opts = _opts(dtype, tol=tol, first_step=first_step, min_step=min_step, max_step=max_step, trust=trust_region,
                  imperfection=imperfection, max_iter=max_iter, max_steps=max_steps, ls_steps=ls_steps,
                  continuation=continuation, branch=branch, stability=stability)
-    res = _solve_core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, jnp.asarray(t, dtype), opts)
+    res = _solve_core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, jnp.asarray(t, dtype), opts, layout)
     if raise_on_failure:
         _raise(res, "solve_static")
     return res
@@ -814,16 +955,19 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
 def static_sweep(scenes: Scene, init=None, *, load_factors=None, t=0.0, tol=1e-10, max_iter=15,
                  max_steps=100, first_step=1.0, min_step=1e-4, ls_steps=4, trust_region=1.0,
                  continuation="load", max_step=None, branch="path", imperfection=0.05, stability=True,
-                 raise_on_failure=True) -> StaticResult:
+                 raise_on_failure=True, model="3d") -> StaticResult:
     """Quasi-static sweep in one compiled ``lax.scan``: warm-started equilibria of a sequence.
 
     Either ``scenes`` is one scene and ``load_factors`` (K,) the load levels, or ``scenes`` is a
     scene whose floating-point leaves carry a leading axis K (e.g. ``jax.vmap`` of a scene
     constructor over field values). Each equilibrium continues from the previous one (a homotopy
     that interpolates the scenes' leaves; the first from the rest state with zero load, or from
-    ``init`` at the first level). Options as :func:`solve_static`. Returns a
-    :class:`StaticResult` with a leading axis K."""
+    ``init`` at the first level). Options as :func:`solve_static` (``model="planar"``: the planar
+    reduced model, every scene checked planar). Returns a :class:`StaticResult` with a leading
+    axis K."""
+    layout = _layout_of(model)
     if load_factors is not None:
+        _model_layout(scenes, model)
         _check_scene(scenes, "static_sweep")
         lfs = jnp.asarray(load_factors, scenes.rod.dtype)
         if lfs.ndim != 1 or lfs.shape[0] < 1:
@@ -842,31 +986,34 @@ def static_sweep(scenes: Scene, init=None, *, load_factors=None, t=0.0, tol=1e-1
         K = leaves[0].shape[0]
         lfs = jnp.ones((K,), leaves[0].dtype)
         s0 = eqx.combine(jax.tree.map(lambda x: x[0], dyn), static0)
+        if layout.name == "planar":
+            for k in range(K):
+                _model_layout(eqx.combine(jax.tree.map(lambda x: x[k], dyn), static0), model)
         _check_scene(s0, "static_sweep")
         stacked = jax.vmap(lambda d: eqx.partition(scaled_scene(eqx.combine(d, static0), 1.0), eqx.is_inexact_array)[0])(dyn)
         _, static = eqx.partition(scaled_scene(s0, 1.0), eqx.is_inexact_array)
         base_scene = s0
         A0 = eqx.partition(scaled_scene(s0, 0.0 if init is None else 1.0), eqx.is_inexact_array)[0]
         lf0 = jnp.asarray(0.0 if init is None else 1.0, lfs.dtype)
-    phi0, R0 = _start(base_scene, init, t)
+    phi0, R0 = _start_for(layout, base_scene, init, t)
     dtype = base_scene.rod.dtype
     if max_step is None:
         max_step = 0.1 if continuation == "arclength" else 1.0
     opts = _opts(dtype, tol=tol, first_step=first_step, min_step=min_step, max_step=max_step, trust=trust_region,
                  imperfection=imperfection, max_iter=max_iter, max_steps=max_steps, ls_steps=ls_steps,
                  continuation=continuation, branch=branch, stability=stability)
-    res = _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, jnp.asarray(t, dtype), opts)
+    res = _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, jnp.asarray(t, dtype), opts, layout)
     if raise_on_failure:
         _raise(res, "static_sweep")
     return res
 
 
 @eqx.filter_jit
-def _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, t, opts):
+def _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, t, opts, layout=_LAYOUTS["3d"]):
     def step(carry, xs):
         dA, lfa, phi, R = carry
         dB, lfb = xs
-        r = _solve_core(static, dA, dB, jnp.stack([lfa, lfb]), phi, R, t, opts)
+        r = _solve_core(static, dA, dB, jnp.stack([lfa, lfb]), phi, R, t, opts, layout)
         return (dB, lfb, r.state.phi, r.state.R), r
 
     _, res = jax.lax.scan(step, (A0, lf0, phi0, R0), (stacked, lfs))
@@ -876,7 +1023,7 @@ def _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, t, opts):
 # --------------------------------------------------------------------------- arc-length path
 def arclength_path(scene: Scene, init=None, *, load_max=1.0, load_min=-np.inf, max_points=100, first_step=0.05,
                    max_step=0.1, min_step=1e-6, t=0.0, tol=1e-10, max_iter=15, ls_steps=4, trust_region=1.0,
-                   max_steps=None) -> StaticPath:
+                   max_steps=None, model="3d") -> StaticPath:
     """The equilibrium path of ``scene`` under its loads scaled by a load factor λ, by
     pseudo-arc-length continuation (Riks/Crisfield: λ is an unknown, the bordered system is solved
     with two block-tridiagonal solves per iteration, O(N)), from the rest state (or ``init``, an
@@ -892,7 +1039,9 @@ def arclength_path(scene: Scene, init=None, *, load_max=1.0, load_min=-np.inf, m
     located to that arc length (and the step size is restored after them). Returns a
     :class:`StaticPath`: locate limit points by the sign changes of ``load_rate`` and bifurcation
     and limit points by the changes of ``index``. Not differentiable (use :func:`solve_static` at a
-    point of the path, with ``init=``, for derivatives)."""
+    point of the path, with ``init=``, for derivatives). ``model="planar"``: the planar reduced
+    model, as :func:`solve_static` (its ``index`` counts in-plane modes only)."""
+    layout = _model_layout(scene, model)
     _check_scene(scene, "arclength_path")
     K = int(max_points)
     if K < 2:
@@ -902,7 +1051,7 @@ def arclength_path(scene: Scene, init=None, *, load_max=1.0, load_min=-np.inf, m
     if not float(load_min) < float(load_max):
         raise ValueError(f"load_min must be below load_max; got {load_min}")
     dtype = scene.rod.dtype
-    phi0, R0 = _start(scene, init, t)
+    phi0, R0 = _start_for(layout, scene, init, t)
     A, B = scaled_scene(scene, 0.0), scaled_scene(scene, 1.0)
     dA, static = eqx.partition(A, eqx.is_inexact_array)
     dB, _ = eqx.partition(B, eqx.is_inexact_array)
@@ -910,18 +1059,19 @@ def arclength_path(scene: Scene, init=None, *, load_max=1.0, load_min=-np.inf, m
                  imperfection=0.0, max_iter=max_iter, max_steps=4 * K if max_steps is None else max_steps,
                  ls_steps=ls_steps, continuation="arclength")
     return _path_core(static, dA, dB, phi0, R0, jnp.asarray(t, dtype), opts, jnp.asarray(load_min, dtype),
-                      jnp.asarray(load_max, dtype), K)
+                      jnp.asarray(load_max, dtype), K, layout)
 
 
 @eqx.filter_jit
-def _path_core(static, dA, dB, phi0, R0, t, opts, lo, hi, K):
-    residual, _ = _make_residual(static, t)
+def _path_core(static, dA, dB, phi0, R0, t, opts, lo, hi, K, layout=_LAYOUTS["3d"]):
+    residual, _ = _make_residual(static, t, layout)
     dtype = phi0.dtype
-    z6 = jnp.zeros((phi0.shape[0], 6), dtype)
+    z6 = jnp.zeros((phi0.shape[0], layout.b), dtype)
     sceneB = eqx.combine(dB, static)
     sg = jax.lax.stop_gradient
     out = _continuation(residual, (phi0, R0), ((sg(dA), z6), (sg(dB), z6)), 0.0, hi, _tol(opts.tol, sceneB.rod),
-                        opts, _zscale(sceneB.rod, dtype), symmetric=_conservative(sceneB), record=K, bounds=(lo, hi))
+                        opts, layout.zscale(sceneB.rod, dtype), symmetric=_conservative(sceneB), record=K, bounds=(lo, hi),
+                        layout=layout)
     P = out["path"]
     n = jnp.minimum(P["count"], K)
     valid = jnp.arange(K) < n

@@ -1,0 +1,129 @@
+"""Statics of the planar reduced model (``model="planar"``): 3 unknowns per node, same equilibria,
+derivatives and API as the 3D solve. One scene structure (P2: clamped–free rod, gravity and a
+uniform field, N = 16) serves every test, so the planar and the 3D solve compile once each."""
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbeam as jb
+
+N = 16
+
+
+def _scene(gravity=(0.0, 0.0, -9.81), field=(0.0, 0.0, 0.02)):
+    base, _ = jb.case_scene("P2", N)
+    dtype = base.rod.dtype
+    return dataclasses.replace(base, gravity=jnp.asarray(gravity, dtype), field=jb.UniformField(jnp.asarray(field, dtype)))
+
+
+def _curled_scene():
+    """P2's rod pre-curved into three quarters of a circle in the x–z plane (rest angles about y
+    run from 0 to −3π/2, past ±π), under P2's gravity and field."""
+    c = jb.load_case("P2")
+    L, r = c["length_m"], c["radius_m"]
+    nodes = jb.arc_centreline(L / (1.5 * np.pi), 1.5 * np.pi, N, normal=(0.0, 0.0, 1.0))
+    rod = jb.Rod.from_centreline(nodes, jb.CircularSection(r), jb.Material(E=c["youngs_modulus_Pa"], nu=c["poisson_ratio"],
+                                 rho=c["density_kg_m3"]), mu=c["magnetisation_A_m"] * np.pi * r**2)
+    return dataclasses.replace(_scene(), rod=rod)
+
+
+def _assert_same_equilibrium(r2, r3, scene):
+    assert bool(r2.converged) and bool(r3.converged)
+    rest = scene.rod.rest_phi
+    scale = float(jnp.max(jnp.abs(r3.state.phi - rest)))
+    assert scale > 0.05 * float(scene.rod.length)  # a large deflection from the rest state
+    np.testing.assert_allclose(r2.state.phi, r3.state.phi, rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(r2.state.R, r3.state.R, rtol=0, atol=1e-9)
+    for a, b in ((r2.n, r3.n), (r2.m, r3.m)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * float(jnp.max(jnp.abs(b))))
+    # the planar solve stays in the plane exactly
+    assert float(jnp.max(jnp.abs(r2.state.phi[:, 1]))) == 0.0
+
+
+@pytest.mark.parametrize("load", ["gravity", "field", "curled"])
+def test_planar_equilibrium_equals_3d(load):
+    # a cantilever sagging under gravity alone; P2: the magnetic cantilever under a uniform field
+    # along +z (magnetoelastic number 4: the tip section turns by about 60°) plus gravity; and a
+    # rod curled through 270° at rest (the planar angles are unwrapped along the rod)
+    scene = {"gravity": lambda: _scene(field=(0.0, 0.0, 0.0)), "field": _scene, "curled": _curled_scene}[load]()
+    r3 = jb.solve_static(scene)
+    r2 = jb.solve_static(scene, model="planar")
+    _assert_same_equilibrium(r2, r3, scene)
+    if load == "field":
+        tangent = r2.state.R[-1, :, 0]
+        assert float(tangent[2]) > 0.8  # the tip section has turned by more than 50° towards the field
+    # in-plane stability only: positive, and not below the 3D value (which also has the
+    # out-of-plane and torsional modes)
+    assert float(r2.stability) > 0
+    assert float(r2.stability) >= float(r3.stability) - 1e-9
+
+
+def _objective(model):
+    base = _scene()
+
+    def f(p):
+        s, beta = p[0], p[1]
+        sc = eqx.tree_at(lambda x: x.rod.K, base, base.rod.K * s)
+        sc = eqx.tree_at(lambda x: x.field.b, sc, base.field.b * beta)
+        tip = jb.solve_static(sc, model=model, raise_on_failure=False).tip
+        return tip[0] + 2.0 * tip[2]
+
+    return f
+
+
+def test_planar_gradients_fd_and_3d():
+    # IFT gradient w.r.t. the bending stiffness (a factor on rod.K) and the field strength (a
+    # factor on field.b), against central finite differences and the 3D solve's gradient
+    p0 = jnp.asarray([1.0, 1.0])
+    f2, f3 = _objective("planar"), _objective("3d")
+    g2 = np.asarray(jax.jacfwd(f2)(p0))  # forward mode: IFT tangents, one block solve per direction
+    g3 = np.asarray(jax.jacfwd(f3)(p0))
+    h = 1e-5
+    fd = np.array([(float(f2(p0 + h * e)) - float(f2(p0 - h * e))) / (2 * h) for e in np.eye(2)])
+    assert np.all(np.abs(g2) > 1e-3)
+    np.testing.assert_allclose(g2, fd, rtol=1e-6)
+    np.testing.assert_allclose(g2, g3, rtol=1e-9)
+
+
+def test_planar_buckling_in_antiparallel_field():
+    # magnetisation along +x, field along −x, no gravity: the straight rod is an equilibrium that
+    # loses (in-plane) stability when m B ℓ²/EI = π²/4 (θ'' + (mB/EI) θ = 0, θ(0) = 0, θ'(ℓ) = 0);
+    # P2's field gives m B ℓ²/EI = 4, so the critical load factor is π²/16
+    scene = _scene(gravity=(0.0, 0.0, 0.0), field=(-0.02, 0.0, 0.0))
+    rod = scene.rod
+    mB = float(rod.mu[0, 0]) * 0.02
+    expected = (np.pi**2 / 4) * float(rod.K[0, 1]) / (mB * float(rod.length) ** 2)
+    assert abs(expected - np.pi**2 / 16) < 1e-3
+    straight = jb.solve_static(scene, model="planar", min_step=1e-5)
+    assert bool(straight.converged) and float(straight.stability) < 0
+    np.testing.assert_allclose(float(straight.critical_factor), expected, rtol=3e-3)
+    np.testing.assert_allclose(straight.state.phi, rod.rest_phi, atol=1e-12)
+    bent = jb.solve_static(scene, model="planar", min_step=1e-5, branch="stable")
+    assert bool(bent.converged) and bool(bent.switched) and float(bent.stability) > 0
+    assert abs(float(bent.tip[2])) > 0.2 * float(rod.length)
+
+
+def test_bad_model_and_non_planar_scenes():
+    scene = _scene()
+    with pytest.raises(ValueError, match="model"):
+        jb.solve_static(scene, model="foo")
+    with pytest.raises(ValueError, match="model"):
+        jb.static_sweep(scene, load_factors=[0.5, 1.0], model="2d")
+    with pytest.raises(ValueError, match="model"):
+        jb.arclength_path(scene, model=None)
+    with pytest.raises(ValueError, match="gravity"):
+        jb.solve_static(_scene(gravity=(0.0, 1.0, -9.81)), model="planar")
+    with pytest.raises(ValueError, match="field.b"):
+        jb.arclength_path(_scene(field=(0.0, 0.01, 0.02)), model="planar")
+    with pytest.raises(ValueError, match="loads"):
+        jb.solve_static(dataclasses.replace(scene, loads=(jb.EndForce(jnp.array([0.0, 1e-4, 0.0])),)), model="planar")
+    with pytest.raises(ValueError, match="constraint"):
+        jb.solve_static(dataclasses.replace(scene, constraint=jb.Inextensible()), model="planar")
+    st = scene.initial_state()
+    with pytest.raises(ValueError, match="init"):
+        jb.solve_static(scene, init=dataclasses.replace(st, phi=st.phi.at[:, 1].add(1e-3)), model="planar")
