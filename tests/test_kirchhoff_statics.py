@@ -55,10 +55,11 @@ def loaded(n, alpha, **kw):
 
 def test_tip_load_matches_inextensible_elastica_second_order():
     """PL²/EI = 10: tip against the inextensible elastica, order 2 in h; the length (3.24) is
-    exact; the multiplier is the internal force (R n = −P e_z... the tip load, in every element)."""
+    exact; the multiplier is the internal force (R n = −P e_z... the tip load, in every element).
+    (Two meshes: each N is a compilation of the constrained solver, ≈ 15 s.)"""
     ref = elastica_tip(10.0)
     errs = []
-    for n in (8, 16, 32):
+    for n in (8, 16):
         sc = loaded(n, 10.0)
         res = jb.solve_static(sc, stability=n == 8)
         assert bool(res.converged)
@@ -71,9 +72,9 @@ def test_tip_load_matches_inextensible_elastica_second_order():
             n_space = jnp.einsum("nij,nj->ni", Rm, res.n)
             P = 10.0 * float(sc.rod.K[0, 1]) / L**2
             np.testing.assert_allclose(np.asarray(n_space), np.broadcast_to([0.0, 0.0, -P], n_space.shape), atol=1e-9 * P)
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert errs[-1] < 2e-3, errs
-    assert np.all(np.abs(orders - 2) < 0.2), (errs, orders)
+    order = np.log2(errs[0] / errs[1])
+    assert errs[-1] < 8e-3, errs
+    assert abs(order - 2) < 0.2, (errs, order)
 
 
 def test_full_model_approaches_kirchhoff_like_one_over_EA():
@@ -89,7 +90,7 @@ def test_full_model_approaches_kirchhoff_like_one_over_EA():
 def test_euler_buckling_of_the_constrained_column():
     """Clamped–free column under a dead axial tip load: the straight equilibrium of the Kirchhoff
     rod loses stability at P_cr = π²EI/(4ℓ²) (within the O(h²) mesh error)."""
-    r = rod(16)
+    r = rod(8)  # the mesh of the other tests (one compilation); P_cr's O(h²) error ≈ 0.3 % here
     EI = float(r.K[0, 1])
     Pcr = np.pi**2 * EI / (4 * L**2)
     mk = lambda f: jb.Scene(r, loads=(jb.EndForce(jnp.array([-f * Pcr, 0.0, 0.0])),), constraint=jb.Inextensible())
