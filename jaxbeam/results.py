@@ -75,7 +75,7 @@ class _H5:
                 f.create_dataset(k, data=a, maxshape=(None,) + a.shape[1:], chunks=(max(1, min(64, 2**20 // max(1, a[0].nbytes))),) + a.shape[1:])
             f.attrs["n_saved"] = len(first["ts"])
 
-    def append(self, rows, attrs):
+    def append(self, rows, attrs, aux=None):
         import h5py
 
         with h5py.File(self.path, "a") as f:
@@ -84,6 +84,12 @@ class _H5:
                 d = f[k]
                 d.resize(n + len(a), axis=0)
                 d[n:] = a
+            if aux is not None:  # the integrator's carried state at the last save (exact resume)
+                if "aux" in f:
+                    del f["aux"]
+                for k, a in aux.items():
+                    f.create_dataset(k, data=a)
+                f.attrs["aux_n"] = n + len(rows["ts"])
             f.flush()
             for k, v in attrs.items():
                 f.attrs[k] = v
@@ -95,7 +101,8 @@ class _H5:
         with h5py.File(self.path, "r") as f:
             n = int(f.attrs["n_saved"])
             data = {}
-            f.visititems(lambda k, o: data.__setitem__(k, o[:n]) if isinstance(o, h5py.Dataset) else None)
+            f.visititems(lambda k, o: data.__setitem__(k, o[()] if k.startswith("aux/") else o[:n])
+                         if isinstance(o, h5py.Dataset) else None)
             attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
         return data, attrs
 
@@ -118,10 +125,14 @@ class _Npz:
     def create(self, attrs, first):
         self._write(first, {**attrs, "n_saved": len(first["ts"])})
 
-    def append(self, rows, attrs):
+    def append(self, rows, attrs, aux=None):
         data, old = self.read()
-        data = {k: np.concatenate([data[k], rows[k]]) for k in data}
-        self._write(data, {**old, **attrs, "n_saved": len(data["ts"])})
+        data = {k: np.concatenate([data[k], rows[k]]) for k in data if not k.startswith("aux/")}
+        extra = {}
+        if aux is not None:
+            data.update(aux)
+            extra["aux_n"] = len(data["ts"])
+        self._write(data, {**old, **attrs, **extra, "n_saved": len(data["ts"])})
 
     def read(self):
         with np.load(self.path) as z:
@@ -222,6 +233,21 @@ def _energies(scene, states, ts):
 _ENERGIES_JIT = None
 
 
+def _chunk_rows(out, ts, n):
+    """Host rows of a chunk from :func:`jaxbeam.simulate._rollout_saves`'s padded output (cut to
+    the ``n`` saves) and the step flags (failed, unconverged, too coarse) as ints."""
+    states, stats, bad, unconv, coarse, _, _, e = out
+    rows = {"ts": np.asarray(ts, dtype=np.asarray(states.phi).dtype)}
+    rows.update({k: np.asarray(getattr(states, k))[:n] for k in _TRAJ})
+    for k in _ENERGY[:-1]:
+        rows[f"energy/{k}"] = np.asarray(getattr(e, k))[:n]
+    rows["energy/total"] = np.asarray(e.total)[:n]
+    rows["stats/iterations"] = np.asarray(stats.iterations)[:n]
+    rows["stats/residual"] = np.asarray(stats.residual)[:n]
+    rows["stats/converged"] = np.asarray(stats.converged)[:n]
+    return rows, (int(bad), int(unconv), int(coarse))
+
+
 def _rows(scene, sol):
     st = sol.states
     e = _energies(scene, st, sol.ts)
@@ -241,21 +267,22 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
     """Simulate ``spec`` (a :class:`~jaxbeam.scenefile.SceneSpec` or scene-file path) into ``path``.
 
     ``chunk_saves`` (default ``spec.output.chunk_saves``) save times are computed per chunk and
-    appended. Each chunk costs a fixed ~10–30 ms on the host (file append, energies, dispatch);
-    so that this stays under a few per cent, chunks that compute faster than
-    ``min_chunk_seconds`` are lengthened once, after the first compiled chunk has been timed,
-    when the rest of the run is long enough to repay the one recompilation (a crash then loses at
-    most ``max(chunk_saves saves, min_chunk_seconds)`` of computing; ``None``/0 keeps
-    ``chunk_saves`` fixed). ``RunInfo.chunk_saves`` reports the size used last. ``resume=True`` continues a partial file written for the same scene (a complete
+    appended to the file, with one progress update per chunk. The rollout is compiled once for
+    any chunk length up to a capacity (the save count is traced), so after the first two chunks
+    the chunk length is set from the measured compute time to about ``min_chunk_seconds``
+    (never below ``chunk_saves``; ``None``/0 keeps ``chunk_saves``): the fixed cost per chunk
+    (call, file append, energies, transfers; ~5–20 ms) is then about a per cent of the run, and a
+    crash loses at most the current chunk (≈ ``min_chunk_seconds`` of computing).
+    ``RunInfo.chunk_saves`` reports the last chunk length. ``resume=True`` continues a partial file written for the same scene (a complete
     file is left as is). ``progress``: a callable ``(t, t0, t_end)`` (e.g.
     :class:`jaxbeam.progress.ProgressBar`). ``pause`` sleeps that long after each chunk (demos
-    and crash tests). Raises :class:`jaxbeam.SimulationError` on a failed step after writing the
+    and crash tests; chunks then keep ``chunk_saves``). Raises :class:`jaxbeam.SimulationError` on a failed step after writing the
     chunks before it (``throw=False``: the failing chunk is written, the run stops)."""
     import jax
     import jax.numpy as jnp
 
     from .scenefile import SceneSpec, dumps_scene, load_scene, loads_scene
-    from .simulate import simulate
+    from .simulate import Solution, _init_aux, _raise_on_failure, _rollout_saves
 
     t_start = time.perf_counter()
     if not isinstance(spec, SceneSpec):
@@ -266,6 +293,7 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
     ts_all = rs.save_times
     text = dumps_scene(spec, "toml")
     info = RunInfo(w.path, 0, 0)
+    saved_aux = None
     if resume and w.exists():
         data, attrs = w.read()
         old = loads_scene(attrs["scene_text"], "toml", f"{w.path}:scene_text")
@@ -280,8 +308,10 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
 
         state = RodState(*(jnp.asarray(data[k][n - 1], dtype) for k in _TRAJ))
         info.resumed_from = n
+        if int(attrs.get("aux_n", -1)) == n:
+            saved_aux = {int(k.split("/")[1]): v for k, v in data.items() if k.startswith("aux/")}
         if isinstance(w, _H5):  # drop rows written after the last committed n_saved
-            w.append({k: v[:0] for k, v in data.items()}, {})
+            w.append({k: v[:0] for k, v in data.items() if not k.startswith("aux/")}, {})
     else:
         state = scene.initial_state()
         z = jax.tree.map(lambda a: a[None], state)
@@ -309,33 +339,50 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
         t = time.perf_counter()
         progress(float(ts_all[n - 1]), rs.t0, rs.t_end)
         info.progress += time.perf_counter() - t
-    if getattr(integrator, "check_stability", False):  # check once, not once per chunk
-        t = time.perf_counter()
-        integrator.check(scene, state)
-        integrator = dataclasses.replace(integrator, check_stability=False)
-        info.compute += time.perf_counter() - t
+    t = time.perf_counter()  # state and settings checked once (chunks run the compiled rollout directly)
+    state.check("initial state" if not info.resumed_from else f"{w.path}: last saved state")
+    integrator.check(scene, state)
+    aux = _init_aux(scene, integrator, state, float(ts_all[n - 1]))
+    if info.resumed_from and saved_aux is not None:  # the carried state written with the last chunk
+        leaves, tree = jax.tree.flatten(aux)
+        if len(saved_aux) == len(leaves) and all(saved_aux[i].shape == x.shape for i, x in enumerate(leaves)):
+            aux = jax.tree.unflatten(tree, [jnp.asarray(saved_aux[i], x.dtype) for i, x in enumerate(leaves)])
+    info.compute += time.perf_counter() - t
     slept = 0.0
-    chunk_times = []
-    K0 = K
+    # one compiled rollout for any chunk length up to `cap` saves (a traced save count): chunks
+    # are sized from the measured compute time without recompiling
+    per_save_bytes = state.phi.shape[0] * 18 * np.dtype(state.phi.dtype).itemsize
+    adaptive = bool(min_chunk_seconds) and not pause
+    cap = int(max(K, min(1024, (64 << 20) // per_save_bytes))) if adaptive else K
+    k_all = np.rint((np.asarray(ts_all) - rs.t0) / rs.dt).astype(np.int64)
+    size = K
     while n < len(ts_all):
-        if len(ts_all) - n < K:  # a short tail: the compiled base size, not a new compilation
-            K = K0
-        m = min(n + K, len(ts_all))
+        m = min(n + size, len(ts_all))
+        t_a = float(ts_all[n - 1])
+        steps = np.zeros(cap, np.int32)
+        steps[: m - n] = np.diff(k_all[n - 1:m])
         t = time.perf_counter()
-        t_a = np.asarray(ts_all[n - 1])  # an array, so chunks share one compiled rollout
-        sol = simulate(scene, integrator, state, t0=t_a, t1=float(ts_all[m - 1]), ts=ts_all[n:m], throw=throw)
-        jax.block_until_ready(sol.states.phi)
-        info.compute += time.perf_counter() - t
-        chunk_times.append((m - n, time.perf_counter() - t))
+        out = _rollout_saves(scene, integrator, state, aux, jnp.asarray(t_a, state.phi.dtype), jnp.asarray(steps),
+                             jnp.asarray(m - n, jnp.int32))
+        jax.block_until_ready(out)
+        aux, state = out[5], out[6]
+        dt_chunk = time.perf_counter() - t
+        info.compute += dt_chunk
         t = time.perf_counter()
-        rows = _rows(scene, sol)
+        rows, flags = _chunk_rows(out, ts_all[n:m], m - n)
         info.diagnostics += time.perf_counter() - t
-        failed = int(sol.failed_step) >= 0 or int(sol.unconverged_step) >= 0
+        bad, unconv, coarse = flags
+        failed = bad >= 0 or unconv >= 0 or coarse >= 0
+        if failed and throw:  # the chunks before it are written; the error names the step and time
+            sol = Solution(ts=jnp.asarray(ts_all[n:m]), states=None, iterations=None, residual=None, converged=None,
+                           failed_step=jnp.asarray(bad), unconverged_step=jnp.asarray(unconv),
+                           coarse_step=jnp.asarray(coarse), dt=rs.dt, t0=t_a)
+            _raise_on_failure(sol, scene, integrator)
         t = time.perf_counter()
         w.append(rows, {"complete": m == len(ts_all) and not failed,
-                        "failed_step": int(sol.failed_step) + int(round((float(t_a) - rs.t0) / rs.dt)) if int(sol.failed_step) >= 0 else -1})
+                        "failed_step": bad + int(round((t_a - rs.t0) / rs.dt)) if bad >= 0 else -1},
+                 aux={f"aux/{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(aux))})
         info.io += time.perf_counter() - t
-        state = jax.tree.map(lambda a: a[-1], sol.states)
         n = m
         info.n_chunks += 1
         if progress is not None:
@@ -344,20 +391,12 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
             info.progress += time.perf_counter() - t
         if failed:
             break
-        if min_chunk_seconds and len(chunk_times) == 2 and chunk_times[1][0] == K:
-            (k0, w0), (k1, w1) = chunk_times
-            per_save = w1 / k1
-            compile_s = max(w0 - k0 * per_save, 0.0)
-            left = len(ts_all) - n
-            want = int(np.ceil(min_chunk_seconds / max(per_save, 1e-12)))
-            want = K * 2 ** int(np.ceil(np.log2(max(want / K, 1.0))))  # K·2^j: few distinct sizes to compile
-            # one new compilation (≈ compile_s, or up to ~15 s when the first chunk was already
-            # compiled in this process) must cost < 5% of the remaining work
-            if want > 2 * K and want <= left and left * per_save > 20 * max(compile_s, 15.0):
-                K = want
+        if adaptive and info.n_chunks >= 2:  # (the first chunk compiled)
+            per_save = dt_chunk / len(rows["ts"])
+            size = int(min(max(K, np.ceil(min_chunk_seconds / max(per_save, 1e-12))), cap))
         if pause:
             time.sleep(pause)
             slept += pause
-    info.n_saved, info.complete, info.chunk_saves = n, n == len(ts_all), K
+    info.n_saved, info.complete, info.chunk_saves = n, n == len(ts_all), size
     info.wall = time.perf_counter() - t_start - slept
     return info

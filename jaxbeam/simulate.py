@@ -89,12 +89,15 @@ def _scan_steps(body, carry, n, checkpoint):
     return run(carry, r) if r else carry
 
 
-@eqx.filter_jit
-def _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint):
+def _stepper(scene, integrator, state0, t0, aux0=None):
+    """``(c0, one_step)``: the rollout carry (state, aux, step index, aggregated step report, first
+    non-finite / unconverged / too-coarse step) and one step on it. ``aux0``: the integrator's
+    carried state at ``state0`` (default: ``integrator.init``)."""
     dtype = state0.phi.dtype
     dt = jnp.asarray(integrator.dt, dtype)
     t0 = jnp.asarray(t0, dtype)
-    aux0 = integrator.init(scene, state0, t0)
+    if aux0 is None:
+        aux0 = integrator.init(scene, state0, t0)
 
     def one_step(c):
         state, aux, k, agg, bad, unconv, coarse = c
@@ -110,16 +113,68 @@ def _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint):
         coarse = jnp.where((coarse < 0) & too_coarse, k1, coarse)
         return state, aux, k1, _aggregate(agg, st), bad, unconv, coarse
 
+    neg = jnp.asarray(-1, jnp.int32)
+    c0 = (state0, aux0, jnp.asarray(0, jnp.int32), StepStats.ok(dtype), neg, neg, neg)
+    return c0, one_step
+
+
+@eqx.filter_jit
+def _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint):
+    c0, one_step = _stepper(scene, integrator, state0, t0)
+    dtype = state0.phi.dtype
+
     def chunk_fn(c, _):
         state, aux, k, _, bad, unconv, coarse = c
         c = (state, aux, k, StepStats.ok(dtype), bad, unconv, coarse)
         c = _scan_steps(one_step, c, chunk, checkpoint)
         return c, (c[0], c[3])
 
-    neg = jnp.asarray(-1, jnp.int32)
-    c0 = (state0, aux0, jnp.asarray(0, jnp.int32), StepStats.ok(dtype), neg, neg, neg)
     cN, (states, stats) = jax.lax.scan(chunk_fn, c0, None, length=n_chunks)
     return states, stats, cN[4], cN[5], cN[6]
+
+
+@eqx.filter_jit
+def _rollout_saves(scene, integrator, state0, aux0, t0, steps, n_saves):
+    """Forward-only rollout with a *traced* number of saves: ``steps`` (S,) steps before each save,
+    of which the first ``n_saves`` are run (the rest of the (S, …) outputs are zero padding), from
+    ``state0`` with the integrator's carried state ``aux0``. One compilation serves any chunk
+    length up to S, and chaining chunks with the returned aux reproduces one uninterrupted
+    rollout, whatever the chunk lengths. Returns ``(states, stats, failed, unconverged, coarse,
+    aux, last state, energies)``; the energies (:func:`jaxbeam.diagnostics.energies`) of the saved
+    states are computed in the same program."""
+    from .diagnostics import energies
+
+    c0, one_step = _stepper(scene, integrator, state0, t0, aux0)
+    dtype = state0.phi.dtype
+    dt = jnp.asarray(integrator.dt, dtype)
+
+    def one_save(c, n_steps):
+        state, aux, k, _, bad, unconv, coarse = c
+        c = (state, aux, k, StepStats.ok(dtype), bad, unconv, coarse)
+        return jax.lax.fori_loop(0, n_steps, lambda _, cc: one_step(cc), c)
+
+    # a while loop over the saves actually run, writing into buffers of the full capacity S
+    # (padding costs one memset, not one loop iteration per padded save)
+    S = steps.shape[0]
+    steps = steps.astype(jnp.int32)
+    spec = jax.eval_shape(lambda: (c0[0], c0[3], energies(scene, c0[0], t0)))
+    bufs0 = jax.tree.map(lambda z: jnp.zeros((S,) + z.shape, z.dtype), spec)
+
+    def body(carry):
+        c, bufs, i = carry
+        c = one_save(c, steps[i])
+        out = (c[0], c[3], energies(scene, c[0], t0 + c[2].astype(dtype) * dt))
+        bufs = jax.tree.map(lambda buf, x: jax.lax.dynamic_update_index_in_dim(buf, x, i, 0), bufs, out)
+        return c, bufs, i + 1
+
+    cN, (states, stats, es), _ = jax.lax.while_loop(lambda cr: cr[2] < jnp.minimum(n_saves, S), body,
+                                                    (c0, bufs0, jnp.asarray(0, jnp.int32)))
+    return states, stats, cN[4], cN[5], cN[6], cN[1], cN[0], es
+
+
+@eqx.filter_jit
+def _init_aux(scene, integrator, state0, t0):
+    return integrator.init(scene, state0, jnp.asarray(t0, state0.phi.dtype))
 
 
 def simulate(
@@ -133,6 +188,7 @@ def simulate(
     save_every: int | None = None,
     checkpoint: bool = True,
     throw: bool = True,
+    validate: bool = True,
 ) -> Solution:
     """Roll out ``scene`` with ``integrator`` from ``state0`` (default: rest) over ``[t0, t1]``.
 
@@ -140,10 +196,13 @@ def simulate(
     initial state is included when ``t0`` is among the save times. ``throw=False`` returns the
     :class:`Solution` with ``failed_step``/``unconverged_step`` set instead of raising.
     Works under ``jax.jit``/``jax.vmap``/``jax.grad`` (then errors are raised by
-    ``eqx.error_if`` with a message that cannot include the step: inspect the Solution)."""
+    ``eqx.error_if`` with a message that cannot include the step: inspect the Solution).
+    ``validate=False`` skips the host-side checks of ``state0`` and of the integrator settings
+    (each reads the state back from the device): for chained chunks of a run whose first chunk was
+    checked, so that they can be dispatched without waiting for the previous one."""
     if state0 is None:
         state0 = scene.initial_state()
-    elif concrete(state0.phi) is not None:
+    elif validate and concrete(state0.phi) is not None:
         state0.check("state0")
     dt = float(integrator.dt)
     n_total = int(round((t1 - t0) / dt))
@@ -162,7 +221,7 @@ def simulate(
     nz = k[k > 0]
     chunk = int(np.gcd.reduce(nz)) if nz.size else n_total
     n_chunks = int(k[-1] // chunk) if nz.size else 0
-    if concrete(state0.phi) is not None:
+    if validate and concrete(state0.phi) is not None:
         integrator.check(scene, state0)
     if n_chunks > 0:
         t0_arr = jnp.asarray(t0, state0.phi.dtype)  # traced: chunked runs reuse one compilation

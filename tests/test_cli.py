@@ -25,7 +25,7 @@ def tiny(tmp_path_factory):
     d = tmp_path_factory.mktemp("tiny")
     spec = load_scene(EX / "P2.toml").replace(**TINY)
     path = save_scene(spec, d / "tiny.toml")
-    ref = run_to_file(spec, d / "ref.h5")
+    ref = run_to_file(spec, d / "ref.h5", min_chunk_seconds=0)  # fixed chunks of chunk_saves
     return spec, path, d, ref
 
 
@@ -89,6 +89,33 @@ def test_sigkill_then_resume_matches_uninterrupted(tiny, tmp_path):
         np.testing.assert_allclose(b[k], a[k], rtol=1e-12, atol=1e-300)
     # a complete file resumes to itself
     assert run_to_file(spec, out, resume=True).complete
+
+
+def test_chunk_lengths_and_resume_leave_implicit_results_unchanged(tmp_path):
+    """Generalized-α carries algorithmic accelerations between steps: chunked runs pass them from
+    chunk to chunk (and a resume reads them from the file), so chunk lengths — fixed, adaptive or
+    cut by a crash — do not change a single bit of the trajectory."""
+    import h5py
+
+    spec = load_scene(EX / "P2.toml").replace(**TINY, **{"integrator.kind": "generalized_alpha", "integrator.dt": 1e-4})
+    a = run_to_file(spec, tmp_path / "a.h5", min_chunk_seconds=0)
+    b = run_to_file(spec, tmp_path / "b.h5", chunk_saves=2, min_chunk_seconds=0)
+    assert a.n_chunks == 6 and b.n_chunks == 15
+    ra, rb = load_results(tmp_path / "a.h5"), load_results(tmp_path / "b.h5")
+    for k in KEYS:
+        assert np.array_equal(ra[k], rb[k]), k
+    with h5py.File(tmp_path / "a.h5", "r") as f:
+        assert int(f.attrs["aux_n"]) == 31 and "aux/0" in f
+    # a partial file (the first 15 saves, as a crash would leave it) resumes bit for bit from the
+    # accelerations written with its last chunk
+    run_to_file(spec.replace(**{"output.t_end": 0.0015}), tmp_path / "c.h5", min_chunk_seconds=0)
+    with h5py.File(tmp_path / "c.h5", "a") as f:
+        f.attrs["scene_text"] = load_results(tmp_path / "a.h5").attrs["scene_text"]
+        f.attrs["complete"] = False
+    run_to_file(spec, tmp_path / "c.h5", resume=True)
+    rc = load_results(tmp_path / "c.h5")
+    for k in KEYS:
+        assert np.array_equal(rc[k], ra[k]), k
 
 
 def test_resume_refuses_other_scene(tiny):
