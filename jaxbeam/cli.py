@@ -219,7 +219,7 @@ def build_parser():
     r.add_argument("--overwrite", action="store_true", help="replace an existing results file")
     r.add_argument("--chunk-saves", type=int, default=None, help="save times per chunk (default output.chunk_saves)")
     r.add_argument("--min-chunk-seconds", type=float, default=1.0,
-                   help="lengthen chunks that compute faster than this (keeps the per-chunk overhead under a few %%; 0: off)")
+                   help="size chunks to about this much computing (no recompilation; keeps the per-chunk overhead near 1%%; 0: fixed --chunk-saves)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene key, e.g. rod.n_elements=5")
     r.add_argument("--npz", action="store_true", help="write .npz even when h5py is installed")
     r.add_argument("--pause", type=float, default=0.0, help="sleep this long after each chunk (demos, crash tests)")

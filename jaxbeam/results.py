@@ -1,11 +1,13 @@
 """Results files: trajectories, energies, solver statistics and metadata of a run.
 
 HDF5 (``h5py``, the ``hdf5`` extra) with a ``.npz`` fallback. :func:`run_to_file` rolls a scene out
-in chunks of ``chunk_saves`` save times (repeated :func:`jaxbeam.simulate` calls, each starting
-from the last saved state) and appends each chunk to the file before computing the next, so a
-crash loses at most the chunk in progress; ``resume=True`` continues a partial file. Restarting
-from the saved state is exact for integrators whose carried data is a function of the state
-(``ExplicitLGVI``: the forces at the state, recomputed by ``init``).
+in chunks of save times (one compiled rollout whose save count is traced, each chunk starting
+from the last saved state with the integrator's carried data — forces, algorithmic accelerations
+— passed on) and appends each chunk to the file before computing the next, so a crash loses at
+most the chunk in progress; ``resume=True`` continues a partial file from its last state and the
+carried data written with it (``aux/*``), so a resumed run equals an uninterrupted one. Files
+without ``aux`` (or whose ``aux_n`` is not ``n_saved``) resume with the data re-initialised from
+the state (exact for ``ExplicitLGVI``, whose carried forces are a function of the state).
 
 Layout (HDF5 datasets; the ``.npz`` file uses the same names with ``/`` → ``__``)::
 
@@ -13,7 +15,8 @@ Layout (HDF5 datasets; the ``.npz`` file uses the same names with ``/`` → ``__
     energy/{kinetic,elastic,gravity,magnetic,total} (S,) J
     stats/{iterations,residual,converged} (S,)   (over the steps since the previous save)
     attrs: format, version, scene_text (normalised TOML), scene_source, versions (JSON),
-           units (JSON), dt, t0, t_end, n_planned, n_saved, complete, failed_step, integrator
+           units (JSON), dt, t0, t_end, n_planned, n_saved, complete, failed_step, integrator,
+           aux_n (the save whose carried integrator data aux/0, aux/1, … holds)
 """
 
 from __future__ import annotations

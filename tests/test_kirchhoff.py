@@ -118,10 +118,10 @@ def test_gradient_through_constrained_rollout_matches_fd():
         sol = jb.simulate(sc, GeneralizedAlpha(1e-3, rtol=1e-12), t1=0.2, checkpoint=False)
         return sol.tip[-1, 2]
 
-    g = float(jax.jit(jax.grad(loss))(1.0))
-    f = jax.jit(loss)
+    vg = jax.jit(jax.value_and_grad(loss))  # one compilation: the differences reuse its values
+    g = float(vg(1.0)[1])
     e = 1e-5
-    fd = (float(f(1.0 + e)) - float(f(1.0 - e))) / (2 * e)
+    fd = (float(vg(1.0 + e)[0]) - float(vg(1.0 - e)[0])) / (2 * e)
     assert abs(g - fd) <= 1e-6 * abs(fd), (g, fd)
 
 
