@@ -262,6 +262,7 @@ def main():
                     tip = np.asarray(r["tip"])
                     r["error_vs_diffrax_check"] = float(np.max(np.linalg.norm(tip - tc[: len(tip)], axis=-1)) / L)
     records += [targets(records, case) for case in cases if any(r["case"] == case and r["method"] == "pyelastica" for r in records)]
+    records += [stiff_target(records, case) for case in cases if case == "G1"]
     print(f"total wall time {time.perf_counter() - t_start:.0f} s")
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(records, indent=1))
@@ -374,6 +375,27 @@ def targets(records, case):
                                         "jaxbeam's converged generalized-α run")
         print(f"[{case}] PyElastica vs jaxbeam reference, by N at its smallest step: "
               + ", ".join(f"N={n}: {r['error']:.2e}" for n, r in sorted(by_n.items())))
+    return t
+
+
+def stiff_target(records, case):
+    """The stiff-case target: wall time of jaxbeam's explicit integrator over that of generalized-α,
+    each the fastest run of the grid reaching the error level (explicit on G1: first output interval
+    run, wall time extrapolated to the whole run, error over that interval)."""
+    rs = [r for r in records if r["case"] == case and np.isfinite(r.get("error", np.nan)) and r.get("converged", True)]
+    t = dict(case=case, method="targets", n_elements=0, dt=None, wall_s=None, compile_s=None, error=float("nan"), tip=[])
+    for tol in (1e-3, 1e-2):
+        ga = [r for r in rs if r["method"] == "genalpha" and r["error"] <= tol]
+        ex = [r for r in rs if r["method"] == "explicit" and r["error"] <= tol]
+        g = min(ga, key=lambda r: r["wall_s"]) if ga else None
+        e = min(ex, key=lambda r: r["wall_s"]) if ex else None
+        ratio = e["wall_s"] / g["wall_s"] if (g and e) else float("nan")
+        brief = lambda r: None if r is None else dict(n_elements=r["n_elements"], dt=r["dt"], wall_s=r["wall_s"],
+                                                      error=r["error"], extrapolated_wall=r.get("extrapolated_wall", False))
+        t[f"stiff_speed_at_{tol:g}"] = dict(genalpha_fastest=brief(g), explicit_fastest=brief(e),
+                                            wall_ratio_explicit_over_genalpha=ratio)
+        print(f"[{case}] stiff target at {tol:g}ℓ: generalized-α {brief(g)}; explicit {brief(e)} → "
+              f"wall ratio explicit/generalized-α = {ratio:.3g}")
     return t
 
 

@@ -27,7 +27,7 @@ def build(p):
 
 
 P0 = {"EI": jnp.array([1.0, 1.2, 0.9, 1.1]), "field": jnp.array([[0.0, 0.0, 0.02], [0.01, 0.0, 0.02], [0.0, 0.005, 0.015]]),
-      "drag": jnp.asarray(0.04418), "kv": jnp.asarray(2e-6)}
+      "drag": jnp.asarray(0.04418, jnp.float64), "kv": jnp.asarray(2e-6, jnp.float64)}  # not weak-typed: the perturbed points reuse the compilation
 
 
 @pytest.mark.parametrize("kind", ["genalpha", "midpoint"])
