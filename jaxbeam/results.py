@@ -200,7 +200,7 @@ def load_results(path) -> Results:
 # ------------------------------------------------------------------------------------ running
 @dataclasses.dataclass
 class RunInfo:
-    """Timing of :func:`run_to_file` (s): ``wall`` total, ``compute`` inside :func:`simulate`
+    """Timing of :func:`run_to_file` (s): ``wall`` total, ``compute`` inside the compiled rollout
     (compilation included), ``io`` writing, ``diagnostics`` energies, ``progress`` the bar."""
 
     path: Path
@@ -221,21 +221,6 @@ class RunInfo:
         return 1.0 - self.compute / self.wall if self.wall > 0 else 0.0
 
 
-def _energies(scene, states, ts):
-    import equinox as eqx
-    import jax
-
-    from .diagnostics import energies
-
-    global _ENERGIES_JIT
-    if _ENERGIES_JIT is None:
-        _ENERGIES_JIT = eqx.filter_jit(lambda sc, st, t: jax.vmap(lambda s, u: energies(sc, s, u))(st, t))
-    return _ENERGIES_JIT(scene, states, ts)
-
-
-_ENERGIES_JIT = None
-
-
 def _chunk_rows(out, ts, n):
     """Host rows of a chunk from :func:`jaxbeam.simulate._rollout_saves`'s padded output (cut to
     the ``n`` saves) and the step flags (failed, unconverged, too coarse) as ints."""
@@ -249,20 +234,6 @@ def _chunk_rows(out, ts, n):
     rows["stats/residual"] = np.asarray(stats.residual)[:n]
     rows["stats/converged"] = np.asarray(stats.converged)[:n]
     return rows, (int(bad), int(unconv), int(coarse))
-
-
-def _rows(scene, sol):
-    st = sol.states
-    e = _energies(scene, st, sol.ts)
-    rows = {"ts": np.asarray(sol.ts)}
-    rows.update({k: np.asarray(getattr(st, k)) for k in _TRAJ})
-    for k in _ENERGY[:-1]:
-        rows[f"energy/{k}"] = np.asarray(getattr(e, k))
-    rows["energy/total"] = np.asarray(e.total)
-    rows["stats/iterations"] = np.asarray(sol.iterations)
-    rows["stats/residual"] = np.asarray(sol.residual)
-    rows["stats/converged"] = np.asarray(sol.converged)
-    return rows
 
 
 def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fmt=None, throw=True, pause=0.0,

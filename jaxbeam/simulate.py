@@ -188,7 +188,6 @@ def simulate(
     save_every: int | None = None,
     checkpoint: bool = True,
     throw: bool = True,
-    validate: bool = True,
 ) -> Solution:
     """Roll out ``scene`` with ``integrator`` from ``state0`` (default: rest) over ``[t0, t1]``.
 
@@ -196,13 +195,10 @@ def simulate(
     initial state is included when ``t0`` is among the save times. ``throw=False`` returns the
     :class:`Solution` with ``failed_step``/``unconverged_step`` set instead of raising.
     Works under ``jax.jit``/``jax.vmap``/``jax.grad`` (then errors are raised by
-    ``eqx.error_if`` with a message that cannot include the step: inspect the Solution).
-    ``validate=False`` skips the host-side checks of ``state0`` and of the integrator settings
-    (each reads the state back from the device): for chained chunks of a run whose first chunk was
-    checked, so that they can be dispatched without waiting for the previous one."""
+    ``eqx.error_if`` with a message that cannot include the step: inspect the Solution)."""
     if state0 is None:
         state0 = scene.initial_state()
-    elif validate and concrete(state0.phi) is not None:
+    elif concrete(state0.phi) is not None:
         state0.check("state0")
     dt = float(integrator.dt)
     n_total = int(round((t1 - t0) / dt))
@@ -221,7 +217,7 @@ def simulate(
     nz = k[k > 0]
     chunk = int(np.gcd.reduce(nz)) if nz.size else n_total
     n_chunks = int(k[-1] // chunk) if nz.size else 0
-    if validate and concrete(state0.phi) is not None:
+    if concrete(state0.phi) is not None:
         integrator.check(scene, state0)
     if n_chunks > 0:
         t0_arr = jnp.asarray(t0, state0.phi.dtype)  # traced: chunked runs reuse one compilation
