@@ -134,7 +134,7 @@ def grid(quick):
                    check_tol=1e-10,
                    pyelastica={10: [1, 0.5, 0.25], 20: [1, 0.5, 0.25], 40: [1, 0.5, 0.25], 80: [1, 0.5], 160: [1]}),
         "G1": dict(save_dt=0.2, n_saves=5, Ns=[10, 20], ref_N=40, ref_dt=6.25e-4,
-                   genalpha=[0.05, 0.02, 0.01, 0.005], midpoint=[], diffrax_tsit5=[],
+                   genalpha=[0.05, 0.02, 0.01, 0.005, 0.0025, 0.00125], midpoint=[], diffrax_tsit5=[],
                    diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5], 20: [1e-4]}, check_tol=None),
     }
 
