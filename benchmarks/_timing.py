@@ -1,8 +1,11 @@
-"""Shared benchmark timing: compile once (timed), then the best of several compiled runs."""
+"""Shared benchmark helpers: compile once (timed), then the best of several compiled runs; a
+rollout with a dynamic step count per save (one compilation for every step size)."""
 
 import time
 
+import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -17,3 +20,24 @@ def compile_and_time(fn, arg, repeat=3):
         out = jax.block_until_ready(compiled(arg))
         best = min(best, time.perf_counter() - t0)
     return compile_s, best, out, compiled
+
+
+@eqx.filter_jit
+def rollout_tips(scene, integ, n_per_save, n_saves: int):
+    """``(tips (n_saves, 3), ok, max Newton iterations)`` at ``n_saves`` save points
+    ``n_per_save`` (dynamic) steps apart, from rest; ``ok``: every step converged and finite."""
+    s0 = scene.initial_state()
+    aux = integ.init(scene, s0, jnp.zeros(()))
+
+    def interval(c, i):
+        def body(k, c):
+            s, a, ok, it = c
+            t = (i * n_per_save + k) * integ.dt
+            s, a, st = integ.step(scene, s, a, t, s0)
+            return s, a, ok & st.converged & jnp.all(jnp.isfinite(s.phi)), jnp.maximum(it, st.iterations)
+
+        c = jax.lax.fori_loop(0, n_per_save, body, c)
+        return c, c[0].phi[-1]
+
+    c, tips = jax.lax.scan(interval, (s0, aux, jnp.asarray(True), jnp.asarray(0, jnp.int32)), jnp.arange(n_saves))
+    return tips, c[2], c[3]

@@ -58,7 +58,6 @@ import json  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import equinox as eqx  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -66,6 +65,7 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 import jaxbeam as jb  # noqa: E402
+from _timing import rollout_tips  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TOL = 1e-6  # relaxation tolerance on the tip, in rod lengths
@@ -183,26 +183,6 @@ def damped(scene, w1):
                     loads=scene.loads, drag=drag)
 
 
-@eqx.filter_jit
-def _rollout(scene, integ, n_per_save, n_saves: int):
-    """Tips at ``n_saves`` save points ``n_per_save`` (dynamic) steps apart, from rest."""
-    s0 = scene.initial_state()
-    aux = integ.init(scene, s0, jnp.zeros(()))
-
-    def interval(c, i):
-        def body(k, c):
-            s, a, ok = c
-            t = (i * n_per_save + k) * integ.dt
-            s, a, st = integ.step(scene, s, a, t, s0)
-            return s, a, ok & st.converged & jnp.all(jnp.isfinite(s.phi))
-
-        c = jax.lax.fori_loop(0, n_per_save, body, c)
-        return c, c[0].phi[-1]
-
-    c, tips = jax.lax.scan(interval, (s0, aux, jnp.asarray(True)), jnp.arange(n_saves))
-    return tips, c[2]
-
-
 def settle(tips, target, ell, n_total, n_saves):
     """Steps until the tip stays within TOL·ℓ of ``target`` (None if it never does) and the error."""
     err = np.linalg.norm(np.asarray(tips) - target, axis=-1) / ell
@@ -216,12 +196,12 @@ def relax(scene, integ, t_max, n_saves, tip_static, ell):
     n_total = int(np.ceil(t_max / float(integ.dt) / n_saves)) * n_saves
     per = jnp.asarray(n_total // n_saves)
     t0 = time.perf_counter()
-    jax.block_until_ready(_rollout(scene, integ, per, n_saves))
+    jax.block_until_ready(rollout_tips(scene, integ, per, n_saves))
     first = time.perf_counter() - t0
     best = np.inf
     for _ in range(2):
         t0 = time.perf_counter()
-        tips, ok = jax.block_until_ready(_rollout(scene, integ, per, n_saves))
+        tips, ok, _ = jax.block_until_ready(rollout_tips(scene, integ, per, n_saves))
         best = min(best, time.perf_counter() - t0)
     steps, err = settle(tips, tip_static, ell, n_total, n_saves)
     return dict(compile_s=max(first - best, 0.0), run_s_full=best, steps_full=n_total,

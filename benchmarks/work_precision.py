@@ -44,7 +44,6 @@ import math
 import time
 from pathlib import Path
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -52,31 +51,11 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxbeam as jb  # noqa: E402
-from _timing import compile_and_time  # noqa: E402
+from _timing import compile_and_time, rollout_tips  # noqa: E402
 from jaxbeam.integrators.genalpha import GeneralizedAlpha  # noqa: E402
 from jaxbeam.integrators.midpoint import ImplicitMidpoint  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-@eqx.filter_jit
-def _rollout(scene, integ, n_per_save, n_saves: int):
-    """Tips at n_saves equally spaced save points, n_per_save (dynamic) steps apart."""
-    s0 = scene.initial_state()
-    aux = integ.init(scene, s0, jnp.zeros(()))
-
-    def interval(c, i):
-        def body(k, c):
-            s, a, ok, it = c
-            t = (i * n_per_save + k) * integ.dt
-            s, a, st = integ.step(scene, s, a, t, s0)
-            return s, a, ok & st.converged & jnp.all(jnp.isfinite(s.phi)), jnp.maximum(it, st.iterations)
-
-        c = jax.lax.fori_loop(0, n_per_save, body, c)
-        return c, c[0].phi[-1]
-
-    c, tips = jax.lax.scan(interval, (s0, aux, jnp.asarray(True), jnp.asarray(0, jnp.int32)), jnp.arange(n_saves))
-    return tips, c[2], c[3]
 
 
 def make(method, dt, **kw):
@@ -97,10 +76,10 @@ def run(case, method, n, dt, save_dt, n_saves, horizon_saves=None, **kw):
     integ = make(method, dt, **kw)
     ns = n_saves if horizon_saves is None else horizon_saves
     t0 = time.perf_counter()
-    tips, ok, it = jax.block_until_ready(_rollout(scene, integ, jnp.asarray(nps), ns))
+    tips, ok, it = jax.block_until_ready(rollout_tips(scene, integ, jnp.asarray(nps), ns))
     t_first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    tips, ok, it = jax.block_until_ready(_rollout(scene, integ, jnp.asarray(nps), ns))
+    tips, ok, it = jax.block_until_ready(rollout_tips(scene, integ, jnp.asarray(nps), ns))
     wall = time.perf_counter() - t0
     return dict(case=case, method=method, n_elements=n, dt=dt, tolerance=None, wall_s=wall, compile_s=max(t_first - wall, 0.0),
                 converged=bool(ok), max_newton_iterations=int(it), tip=np.asarray(tips).tolist(),

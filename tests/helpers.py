@@ -34,3 +34,17 @@ def random_config(rod, key, scale=0.05):
     dth = 0.5 * jax.random.normal(k2, rod.rest_phi.shape)
     R = rod.rest_R @ jax.vmap(lie.exp_so3)(dth)
     return phi, R
+
+
+def rk4(rhs, y, h, steps, each=None):
+    """``steps`` classical Runge–Kutta steps of ``y' = rhs(y)`` (numpy; for reference solutions
+    independent of jaxbeam); ``each(y)`` is called after every step."""
+    for _ in range(steps):
+        k1 = rhs(y)
+        k2 = rhs(y + h / 2 * k1)
+        k3 = rhs(y + h / 2 * k2)
+        k4 = rhs(y + h * k3)
+        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if each is not None:
+            each(y)
+    return y

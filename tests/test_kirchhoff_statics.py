@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxbeam as jb
+from helpers import rk4
 
 L, RSEC = 1.0, 0.01
 I_SEC = np.pi * RSEC**4 / 4
@@ -26,14 +27,7 @@ def elastica_tip(alpha, steps=4000):
             x, z, th, m = y
             return np.array([np.cos(th), -np.sin(th), m, -alpha * np.cos(th)])
 
-        h = L / steps
-        for _ in range(steps):
-            k1 = f(y)
-            k2 = f(y + h / 2 * k1)
-            k3 = f(y + h / 2 * k2)
-            k4 = f(y + h * k3)
-            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return y
+        return rk4(f, y, L / steps, steps)
 
     m0 = alpha * 0.5
     for _ in range(40):
@@ -67,7 +61,7 @@ def test_tip_load_matches_inextensible_elastica_second_order():
         errs.append(float(jnp.linalg.norm(res.tip - ref)) / L)
         assert abs(float(jb.deformed_length(res.state)) - L) < 1e-9 * L, jb.deformed_length(res.state)
         if n == 16:
-            phi, R = res.state.phi, res.state.R
+            R = res.state.R
             Rm = R[:-1] @ jax.vmap(jb.lie.exp_so3)(0.5 * jax.vmap(jb.lie.log_so3)(jnp.einsum("nji,njk->nik", R[:-1], R[1:])))
             n_space = jnp.einsum("nij,nj->ni", Rm, res.n)
             P = 10.0 * float(sc.rod.K[0, 1]) / L**2

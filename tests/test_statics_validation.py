@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
+from helpers import rk4
 from jaxbeam.statics import StaticSolveError, arclength_path, solve_static
 
 L = 1.0
@@ -98,23 +99,11 @@ def magnetic_shooting(lam, alpha, steps=2000, rounds=7, grid=48):
         m0 = np.linspace(a, b, grid)
         y = np.array([np.zeros(grid), np.zeros(grid), np.zeros(grid), m0])
         turned = np.zeros(grid, bool)
-        for _ in range(steps):
-            k1 = rhs(y)
-            k2 = rhs(y + h / 2 * k1)
-            k3 = rhs(y + h / 2 * k2)
-            k4 = rhs(y + h * k3)
-            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            turned |= y[3] <= 0
+        y = rk4(rhs, y, h, steps, each=lambda y: np.logical_or(turned, y[3] <= 0, out=turned))
         i = int(np.argmax(~turned))  # first slope whose θ' stays positive
         a, b = m0[max(i - 1, 0)], m0[i]
     m0 = np.array([0.5 * (a + b)])
-    y = np.array([np.zeros(1), np.zeros(1), np.zeros(1), m0])
-    for _ in range(steps):
-        k1 = rhs(y)
-        k2 = rhs(y + h / 2 * k1)
-        k3 = rhs(y + h / 2 * k2)
-        k4 = rhs(y + h * k3)
-        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    y = rk4(rhs, np.array([np.zeros(1), np.zeros(1), np.zeros(1), m0]), h, steps)
     return y[:2, 0]
 
 
@@ -226,12 +215,7 @@ def arch_shoot(p, steps=50):
         return np.array([dx, dy, -1.0 + m, -(dx * ny - dy * nx)])
 
     for half, ny in enumerate((ny0, ny0 + P)):  # the crown load makes n jump by (0, P)
-        for _ in range(steps):
-            k1 = rhs(Y, ny)
-            k2 = rhs(Y + h / 2 * k1, ny)
-            k3 = rhs(Y + h / 2 * k2, ny)
-            k4 = rhs(Y + h * k3, ny)
-            Y = Y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        Y = rk4(lambda y: rhs(y, ny), Y, h, steps)
         if half == 0:
             crown = Y[1].copy()
     return Y[0], Y[1], Y[3], crown
