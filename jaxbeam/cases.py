@@ -1,7 +1,8 @@
 """The project's benchmark cases (JSON files with full parameters) as scenes.
 
 Cases live in ``shared/cases/`` beside the repository (``P1_soft_cantilever.json`` …); a case may
-name a ``base_case`` whose parameters it extends. Set ``JAXBEAM_CASES`` to read them elsewhere.
+name a ``base_case`` whose parameters it extends. Set ``JAXBEAM_CASES`` to read them elsewhere;
+without either, the package's verbatim copies (``jaxbeam/cases_data``) are used.
 """
 
 from __future__ import annotations
@@ -20,12 +21,17 @@ from .scene import Drag, Scene
 __all__ = ["cases_dir", "load_case", "case_scene"]
 
 
+SHIPPED = Path(__file__).resolve().parent / "cases_data"  # verbatim copies (a test keeps them equal)
+
+
 def cases_dir() -> Path:
-    """Folder holding the case files: ``$JAXBEAM_CASES`` or ``<repo>/../shared/cases``."""
+    """Folder holding the case files: ``$JAXBEAM_CASES``, else ``<repo>/../shared/cases``, else the
+    verbatim copies shipped in the package (``jaxbeam/cases_data``)."""
     env = os.environ.get("JAXBEAM_CASES")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[1].parent / "shared" / "cases"
+    shared = Path(__file__).resolve().parents[1].parent / "shared" / "cases"
+    return shared if shared.is_dir() else SHIPPED
 
 
 def load_case(name: str) -> dict:

@@ -250,3 +250,20 @@ def test_curved_kirchhoff_moving_base_gradient_field(tmp_path):
     d2["rod"]["length"] = float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))
     rod2 = SceneSpec.from_dict(d2).build_scene().rod
     np.testing.assert_allclose(np.asarray(rod2.rest_phi), P, atol=1e-15)
+
+
+def test_shipped_case_copies_equal_the_shared_cases():
+    """jaxbeam/cases_data holds verbatim copies of ../shared/cases (used when that folder is
+    absent); where the shared folder exists they must be byte-identical."""
+    from pathlib import Path
+
+    from jaxbeam import cases
+
+    shared = Path(cases.__file__).resolve().parents[1].parent / "shared" / "cases"
+    shipped = sorted(p.name for p in cases.SHIPPED.glob("*.json"))
+    assert shipped, "no shipped case files"
+    if not shared.is_dir():
+        pytest.skip("no ../shared/cases beside the repository")
+    assert shipped == sorted(p.name for p in shared.glob("*.json"))
+    for name in shipped:
+        assert (cases.SHIPPED / name).read_bytes() == (shared / name).read_bytes(), name
