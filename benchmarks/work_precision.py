@@ -29,6 +29,8 @@ run when none of its runs does), the largest generalized-α step of the grid ove
 largest stable step, and PyElastica's error against the reference by element count.
 ``--pyelastica-ns 10,20,40`` sets its element counts, ``--no-pyelastica`` skips it.
 
+``--cases G1 --merge`` reruns one case and replaces only its records in the JSON.
+
 ``--quick`` is a smoke run (P1 and G1 at N = 10 only, the reference on the same mesh, so mesh
 error is not part of its errors; Kvaerno5 on G1 only; methods compiled once where the cases
 share a structure).
@@ -61,7 +63,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 def make(method, dt, **kw):
     dt = jnp.asarray(dt)
     if method == "genalpha":
-        return GeneralizedAlpha(dt, rho_inf=jnp.asarray(kw.get("rho_inf", 0.8)))
+        return GeneralizedAlpha(dt, rho_inf=jnp.asarray(kw.get("rho_inf", 0.8)), jacobian=kw.get("jacobian", "fresh"))
     if method == "midpoint":
         return ImplicitMidpoint(dt)
     if method == "explicit":
@@ -69,18 +71,23 @@ def make(method, dt, **kw):
     raise ValueError(method)
 
 
-def run(case, method, n, dt, save_dt, n_saves, horizon_saves=None, **kw):
+def run(case, method, n, dt, save_dt, n_saves, horizon_saves=None, warm_steps=None, **kw):
+    """One timed rollout (second call; compile_s = first − second). ``warm_steps``: the first
+    (compiling) call runs only that many steps per save (the step count is traced), for runs too
+    long to do twice."""
     scene, c = jb.case_scene(case, n)
     nps = int(round(save_dt / dt))
     assert abs(nps * dt - save_dt) < 1e-9 * save_dt, (save_dt, dt)
     integ = make(method, dt, **kw)
     ns = n_saves if horizon_saves is None else horizon_saves
     t0 = time.perf_counter()
-    tips, ok, it = jax.block_until_ready(rollout_tips(scene, integ, jnp.asarray(nps), ns))
+    tips, ok, it = jax.block_until_ready(rollout_tips(scene, integ, jnp.asarray(warm_steps or nps), ns))
     t_first = time.perf_counter() - t0
     t0 = time.perf_counter()
     tips, ok, it = jax.block_until_ready(rollout_tips(scene, integ, jnp.asarray(nps), ns))
     wall = time.perf_counter() - t0
+    if warm_steps:  # the first call was compile + a negligible run: compile_s = t_first
+        t_first += wall
     return dict(case=case, method=method, n_elements=n, dt=dt, tolerance=None, wall_s=wall, compile_s=max(t_first - wall, 0.0),
                 converged=bool(ok), max_newton_iterations=int(it), tip=np.asarray(tips).tolist(),
                 length_m=float(c["length_m"]), **{k: v for k, v in kw.items()})
@@ -112,9 +119,10 @@ def grid(quick):
                    diffrax_tsit5=[1e-6, 1e-8, 1e-10], diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5]},  # dense Jacobians: ~1 s/step at N = 20
                    check_tol=1e-10,
                    pyelastica={10: [1, 0.5, 0.25], 20: [1, 0.5, 0.25], 40: [1, 0.5, 0.25], 80: [1, 0.5], 160: [1]}),
-        "G1": dict(save_dt=0.2, n_saves=5, Ns=[10, 20], ref_N=40, ref_dt=6.25e-4,
-                   genalpha=[0.05, 0.02, 0.01, 0.005, 0.0025, 0.00125], midpoint=[], diffrax_tsit5=[],
-                   diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5], 20: [1e-4]}, check_tol=None),
+        "G1": dict(save_dt=0.2, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=1.5625e-4,
+                   genalpha=[0.05, 0.02, 0.01, 0.005, 0.0025, 0.00125, 6.25e-4], midpoint=[], diffrax_tsit5=[],
+                   diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5], 20: [1e-4]}, check_tol=None,
+                   genalpha_lagged=True, explicit_full=True),
     }
 
 
@@ -164,6 +172,8 @@ def main():
     ap.add_argument("--json", default=str(RESULTS / "work_precision.json"))
     ap.add_argument("--cases", default=None, help="default: P1,P2,G1 (--quick: P1,G1)")
     ap.add_argument("--no-pyelastica", action="store_true", help="skip the PyElastica peer runs")
+    ap.add_argument("--merge", action="store_true",
+                    help="replace only the records of --cases in the existing --json file (keep the other cases')")
     ap.add_argument("--pyelastica-ns", default=None,
                     help="PyElastica element counts, e.g. 10,20,40 (default: the grid's; fractions 1, 1/2, 1/4 of its stable step)")
     a = ap.parse_args()
@@ -177,15 +187,25 @@ def main():
     t_start = time.perf_counter()
     for case in cases:
         g = G[case]
-        ref = run(case, "genalpha", g["ref_N"], g["ref_dt"], g["save_dt"], g["n_saves"], rho_inf=0.9)
-        ref2 = run(case, "genalpha", g["ref_N"], 2 * g["ref_dt"], g["save_dt"], g["n_saves"], rho_inf=0.9)
+        rkw = dict(rho_inf=0.9, jacobian="lagged" if g.get("genalpha_lagged") else "fresh")
+        ref = run(case, "genalpha", g["ref_N"], g["ref_dt"], g["save_dt"], g["n_saves"], **rkw)
+        ref2 = run(case, "genalpha", g["ref_N"], 2 * g["ref_dt"], g["save_dt"], g["n_saves"], **rkw)
         L = ref["length_m"]
         tref = np.asarray(ref["tip"])
-        ref_err = float(np.max(np.linalg.norm(tref - np.asarray(ref2["tip"]), axis=-1)) / L / 3)
+        gap = lambda r: float(np.max(np.linalg.norm(np.asarray(r["tip"]) - tref, axis=-1)) / L)
+        ref_err = gap(ref2) / 3
         ref.update(method="reference", error=0.0, reference_error_estimate=ref_err,
                    note="genalpha rho_inf=0.9; time error estimated by Richardson vs 2*dt; mesh = finest of grid")
+        if g.get("explicit_full"):  # mesh error of the reference too (order 2 in h: |ref(N) − ref(N/2)|/3)
+            half = run(case, "genalpha", g["ref_N"] // 2, g["ref_dt"], g["save_dt"], g["n_saves"], **rkw)
+            ref.update(reference_time_error_estimate=ref_err, reference_mesh_error_estimate=gap(half) / 3,
+                       reference_error_estimate=ref_err + gap(half) / 3,
+                       note="genalpha rho_inf=0.9; error estimate = time error (Richardson vs 2*dt) + mesh error "
+                            "(Richardson vs N/2 at the same dt); mesh = twice the finest of the grid")
+            ref_err = ref["reference_error_estimate"]
         records.append(ref)
-        print(f"[{case}] reference N={g['ref_N']} dt={g['ref_dt']:.3g}: est. error {ref_err:.2e} ℓ", flush=True)
+        print(f"[{case}] reference N={g['ref_N']} dt={g['ref_dt']:.3g}: est. error {ref_err:.2e} ℓ "
+              f"(wall {ref['wall_s']:.3g} s)", flush=True)
         if g.get("check_tol"):
             chk = run_diffrax(case, "tsit5", g["ref_N"], g["check_tol"], g["save_dt"], g["n_saves"])
             gap = float(np.max(np.linalg.norm(np.asarray(chk["tip"]) - tref, axis=-1)) / L) if chk["converged"] else float("nan")
@@ -197,15 +217,18 @@ def main():
                   f"|tip − ref|/ℓ = {gap:.2e} (reference's own estimate {ref_err:.2e}); "
                   f"wall={chk['wall_s']:.3g}s compile={chk['compile_s']:.3g}s steps={chk['num_steps']}", flush=True)
         for n in g["Ns"]:
-            todo = [("genalpha", dt, dict(rho_inf=0.8)) for dt in g["genalpha"]]
+            todo = [("genalpha", dt, dict(rho_inf=0.8, jacobian="fresh")) for dt in g["genalpha"]]
+            if g.get("genalpha_lagged"):
+                todo += [("genalpha", dt, dict(rho_inf=0.8, jacobian="lagged")) for dt in g["genalpha"]]
             todo += [("midpoint", dt, {}) for dt in g["midpoint"]]
             todo += [("explicit", explicit_dt(case, n, g["save_dt"]), {})]
             for method, dt, kw in todo:
                 hs = None
-                if method == "explicit" and case == "G1":
+                if method == "explicit" and case == "G1" and not g.get("explicit_full"):
                     hs = 1  # too many steps: run the first save interval, extrapolate wall time
                     dt = g["save_dt"] / 2000 if a.quick else dt
-                r = run(case, method, n, dt, g["save_dt"], g["n_saves"], horizon_saves=hs, **kw)
+                ws = 10 if (method == "explicit" and g.get("explicit_full")) else None
+                r = run(case, method, n, dt, g["save_dt"], g["n_saves"], horizon_saves=hs, warm_steps=ws, **kw)
                 tip = np.asarray(r["tip"])
                 r["error"] = float(np.max(np.linalg.norm(tip - tref[: len(tip)], axis=-1)) / L) if r["converged"] else float("nan")
                 if hs is not None:
@@ -214,7 +237,7 @@ def main():
                     r["note"] = "explicit on G1: first output interval only, wall time extrapolated; error over that interval"
                 r["reference_error_estimate"] = ref_err
                 records.append(r)
-                print(f"[{case}] {method:9s} N={n:3d} dt={dt:.3g} wall={r['wall_s']:.3g}s compile={r['compile_s']:.3g}s "
+                print(f"[{case}] {method:9s} {kw.get('jacobian', ''):6s} N={n:3d} dt={dt:.3g} wall={r['wall_s']:.3g}s compile={r['compile_s']:.3g}s "
                       f"err={r['error']:.2e} conv={r['converged']} it={r['max_newton_iterations']}", flush=True)
             for solver in ("tsit5", "kvaerno5"):
                 for tol in _per_n(g[f"diffrax_{solver}"], n):
@@ -243,6 +266,11 @@ def main():
     records += [targets(records, case) for case in cases if any(r["case"] == case and r["method"] == "pyelastica" for r in records)]
     records += [stiff_target(records, case) for case in cases if case == "G1"]
     print(f"total wall time {time.perf_counter() - t_start:.0f} s")
+    if a.merge and Path(a.json).exists():
+        ran = set(cases)
+        keep = [r for r in json.loads(Path(a.json).read_text()) if not set(str(r["case"]).split(",")) <= ran]
+        print(f"merging: kept {len(keep)} records of other cases from {a.json}")
+        records = keep + records
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(records, indent=1))
     summarize(records)
@@ -370,7 +398,8 @@ def stiff_target(records, case):
         e = min(ex, key=lambda r: r["wall_s"]) if ex else None
         ratio = e["wall_s"] / g["wall_s"] if (g and e) else float("nan")
         brief = lambda r: None if r is None else dict(n_elements=r["n_elements"], dt=r["dt"], wall_s=r["wall_s"],
-                                                      error=r["error"], extrapolated_wall=r.get("extrapolated_wall", False))
+                                                      error=r["error"], extrapolated_wall=r.get("extrapolated_wall", False),
+                                                      **({"jacobian": r["jacobian"]} if "jacobian" in r else {}))
         t[f"stiff_speed_at_{tol:g}"] = dict(genalpha_fastest=brief(g), explicit_fastest=brief(e),
                                             wall_ratio_explicit_over_genalpha=ratio)
         print(f"[{case}] stiff target at {tol:g}ℓ: generalized-α {brief(g)}; explicit {brief(e)} → "
@@ -405,18 +434,25 @@ def plot(records, path):
         return
     records = [r for r in records if r["method"] not in _META]
     cases = sorted({r["case"] for r in records})
-    fig, axs = plt.subplots(1, len(cases), figsize=(5 * len(cases), 4))
+    fig, axs = plt.subplots(1, len(cases), figsize=(6 * len(cases), 5))
     axs = np.atleast_1d(axs)
+    methods = ("genalpha", "genalpha lagged", "midpoint", "explicit", "diffrax_tsit5", "diffrax_kvaerno5", "pyelastica")
+    colour = dict(zip(methods, ("C0", "C9", "C1", "C2", "C4", "C5", "C3")))
+    marks = "os^vDP*Xh"
     for ax, case in zip(axs, cases):
-        for m in ("genalpha", "midpoint", "explicit", "diffrax_tsit5", "diffrax_kvaerno5", "pyelastica"):
-            for n in sorted({r["n_elements"] for r in records if r["case"] == case}):
-                rs = [r for r in records if r["case"] == case and r["method"] == m and r["n_elements"] == n and np.isfinite(r["error"])]
+        ns = sorted({r["n_elements"] for r in records if r["case"] == case})
+        for m in methods:  # colour by method, marker by element count
+            meth, var = (m.split() + ["fresh"])[:2]
+            for i, n in enumerate(ns):
+                rs = [r for r in records if r["case"] == case and r["method"] == meth and r["n_elements"] == n
+                      and np.isfinite(r["error"]) and r.get("jacobian", "fresh") == var]
                 if rs:
                     rs.sort(key=lambda r: r["wall_s"])
                     ax.loglog([r["wall_s"] for r in rs], [max(r["error"], 1e-12) for r in rs],
-                              "s--" if m.startswith("diffrax") else "o-", label=f"{m} N={n}")
+                              marker=marks[i % len(marks)], ls="--" if m.startswith("diffrax") else "-",
+                              color=colour[m], ms=4, lw=1, label=f"{m} N={n}")
         ax.set_title(case); ax.set_xlabel("wall time (s)"); ax.set_ylabel("max tip error / ℓ"); ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=6, ncol=2)
     fig.tight_layout(); fig.savefig(path, dpi=120)
     print(f"wrote {path}")
 

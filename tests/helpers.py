@@ -48,3 +48,95 @@ def rk4(rhs, y, h, steps, each=None):
         if each is not None:
             each(y)
     return y
+
+
+# ---------------------------------------------------------------------------------------------
+# One scene carrying every family of design parameters (gradient tests of every integrator)
+# ---------------------------------------------------------------------------------------------
+
+DESIGN_N = 6
+DESIGN_MU = 1e5 * np.pi * 1e-6
+_X = jnp.linspace(0, 1, DESIGN_N)
+DESIGN_P0 = {
+    "field_linear": jnp.array([[0.0, 0.0, 0.01], [0.005, 0.0, 0.02], [0.0, 0.01, 0.015], [-0.01, 0.0, 0.02]]),
+    "field_spline": jnp.array([[0.0, 0.002, 0.0], [0.004, 0.0, 0.003], [0.0, -0.003, 0.002], [0.001, 0.0, 0.0]]),
+    "dipole_position": jnp.array([[0.03, 0.0, 0.03], [0.05, 0.002, 0.03]]),
+    "dipole_moment": jnp.array([0.0, 0.1, 0.8]),
+    "magnetisation": 1.0 + 0.3 * _X,
+    "EI": 1.0 + 0.5 * _X,
+    "GJ": 1.0 - 0.3 * _X,
+    "EA": 1.0 + 0.2 * _X**2,
+    "kappa0": 5.0 * jnp.sin(3 * _X),
+    "damping": jnp.array([0.05, 1.0, 1e-6]),
+}
+DESIGN_V0 = 0.01 * jnp.ones((DESIGN_N + 1, 3)) * jnp.array([0.1, 0.5, 1.0])
+_W = jnp.array([0.3, -0.7, 1.1])
+
+
+def design_scene(p, t1):
+    """Soft magnetic rod (N = 6) whose field (piecewise linear + spline + a moving dipole source,
+    control times over [0, t1]), magnetisation, EI/GJ/EA and rest-curvature profiles and damping
+    (drag, rotational drag, Kelvin–Voigt ratio) are set by ``p`` (keys of ``DESIGN_P0``)."""
+    X, MU = _X, DESIGN_MU
+    rod = soft_rod(DESIGN_N, mu=MU)
+    rod = rod.with_(
+        mu=jnp.stack([p["magnetisation"] * MU, 0.2 * p["magnetisation"] * MU, 0 * X], -1),
+        K=jnp.stack([p["GJ"] * rod.K[0, 0], p["EI"] * rod.K[0, 1], p["EI"] * rod.K[0, 2]], -1),
+        C=rod.C.at[:, 0].set(p["EA"] * rod.C[0, 0]),
+        kappa0=jnp.stack([0 * X, p["kappa0"], 0.3 * p["kappa0"]], -1),
+    )
+    ts = jnp.linspace(0.0, t1, 4)
+    field = jb.SumField(
+        jb.PiecewiseLinearField(ts, p["field_linear"]),
+        jb.SplineField(ts, p["field_spline"]),
+        jb.DipoleSource(position=p["dipole_position"], moment=p["dipole_moment"], times=jnp.array([0.0, t1])),
+    )
+    c, c_rot, alpha = p["damping"]
+    return jb.Scene(
+        rod, gravity=jnp.array([0.0, 0.0, -9.81]), field=field,
+        loads=(jb.EndMoment(jnp.array([1e-5, 0.0, 0.0]), follower=True),),
+        drag=jb.Drag(c=c, c_rot=c_rot * 1e-6), damping=jb.KelvinVoigt.from_ratio(rod, alpha),
+    )
+
+
+def design_loss(p, v0, integ, t1, checkpoint=False):
+    """Scalar of a rollout from rest shape with initial velocity ``v0`` (node 0 clamped): tip
+    position, a rotation entry and the tip's angular velocity, at t1."""
+    scene = design_scene(p, t1)
+    x0 = scene.initial_state()
+    x0 = jb.RodState(x0.phi, x0.R, x0.v.at[1:].set(v0[1:]), x0.omega)
+    sol = jb.simulate(scene, integ, x0, t1=t1, ts=[t1 / 3, t1], checkpoint=checkpoint)
+    twist = sol.states.R[-1, -1, 1, 2]
+    return jnp.sum(sol.tip[-1] * _W) / 0.05 + twist + 10 * jnp.sum(sol.states.omega[-1, -1] ** 2) * 2e-5
+
+
+def forward_and_reverse(loss):
+    """One compiled program for ``loss(p, v)``: ``(value, jvp along (dp, dv), gradient)``. Forward
+    mode is the linearisation's tangent, reverse mode its transpose (what ``jax.grad`` computes),
+    so both modes are checked from one compilation (a rollout's derivatives cost ~30 s each to
+    compile)."""
+
+    def both(p, v, dp, dv):
+        y, lin = jax.linearize(loss, p, v)
+        return y, lin(dp, dv), jax.linear_transpose(lin, p, v)(jnp.ones_like(y))
+
+    return jax.jit(both)
+
+
+def fd_directional(f, p0, v0, dp, dv, rel_step=1e-3):
+    """Fourth-order central difference of ``f(p, v)`` along ``(dp, dv)`` (Richardson of two
+    central quotients)."""
+    c = lambda e: (f(jax.tree.map(lambda a, b: a + e * b, p0, dp), v0 + e * dv)
+                   - f(jax.tree.map(lambda a, b: a - e * b, p0, dp), v0 - e * dv)) / (2 * e)
+    return float((4 * c(rel_step / 2) - c(rel_step)) / 3)
+
+
+def design_direction(family, key):
+    """A random direction in one parameter family (steps relative to each parameter's magnitude;
+    a tenth of the family's largest where it is zero), or in the initial velocity."""
+    if family == "initial_velocity":
+        return jax.tree.map(jnp.zeros_like, DESIGN_P0), jax.random.normal(key, DESIGN_V0.shape) * 0.01
+    scale = lambda p: jnp.where(p != 0, jnp.abs(p), 0.1 * jnp.max(jnp.abs(p)))
+    d = {k: (jax.random.normal(key, v.shape) * scale(v) if k == family else jnp.zeros_like(v))
+         for k, v in DESIGN_P0.items()}
+    return d, jnp.zeros_like(DESIGN_V0)

@@ -74,6 +74,11 @@ def test_length_preserved_and_second_order(kind):
     d = [np.linalg.norm(tips[i] - tips[i + 1]) for i in range(3)]
     orders = np.log2(np.array(d[:-1]) / np.array(d[1:]))
     assert np.all(np.abs(orders - 2) < 0.15), (d, orders)
+    if kind == "genalpha":  # the lagged Jacobian (9×9 blocks with multipliers): same solution, same constraint
+        lag = GeneralizedAlpha(jnp.asarray(T / 80), rho_inf=jnp.asarray(0.9), jacobian="lagged")
+        s, g, _, _, ok = _run(scene, lag, jnp.asarray(80))
+        assert bool(ok) and float(g) < 1e-11, g
+        assert float(np.linalg.norm(np.asarray(s.phi[-1]) - tips[0])) < 1e-9
 
 
 def test_agrees_with_full_model_as_EA_GA_grow():

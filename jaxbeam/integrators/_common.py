@@ -130,7 +130,7 @@ from functools import partial as _partial
 
 import numpy as _np
 
-from ..blocktri import _factor, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
+from ..blocktri import _BlockLU, _factor, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
 from ..newton import NewtonStats
 
 
@@ -148,31 +148,62 @@ def _wnorm_max(x, w):
     return jnp.max(jnp.abs(x * w))
 
 
-def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, accept):
+def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, accept,
+                    jac0=None, theta_max=0.3):
     """Newton from ``x0s[0]``; when that attempt ends unconverged (or converged to a solution
     ``accept`` refuses) and a second guess ``x0s[1]`` is given, once more from it — in the same
-    loop, so the solver appears once in the compiled program."""
+    loop, so the solver appears once in the compiled program.
+
+    ``jac0`` (``(factors, valid)``, or None for a fresh Jacobian at every iteration): a lagged
+    (simplified) Newton that iterates with the given block-LU factors and refactors only when they
+    are invalid, when the contraction θ = |δ_k|/|δ_{k−1}| exceeds ``theta_max`` (the update is
+    rejected when θ ≥ 1) or when a lagged solve breaks down. A lagged iteration converges linearly,
+    so it stops on the estimated remaining error θ/(1−θ)·|δ| ≤ tol (Hairer & Wanner IV.8); a fresh
+    one stops on |δ| ≤ tol as before."""
     x0 = x0s[0]
     dtype = x0.dtype
     tiny = jnp.finfo(dtype).tiny
     n_att = len(x0s)
     ok_of = (lambda x: jnp.asarray(True)) if accept is None else accept
+    lag = jac0 is not None
+    inf = jnp.asarray(jnp.inf, dtype)
+
+    def factor_at(x):
+        return _factor(assemble_block_tridiagonal(lambda d: residual(d, args), x), lin_rtol)
 
     def cond(c):
-        x, k, ka, dn, done, lin, att = c
-        return (~done) & (ka < max_iter) & lin
+        x, k, ka, dn, done, lin, att, f, stale, dn_prev = c
+        return (~done) & (ka < 4 * max_iter) & lin
 
     def body(c):
-        x, k, ka, _, _, lin, att = c
-        J = assemble_block_tridiagonal(lambda d: residual(d, args), x)
+        x, k, ka, _, _, lin, att, f, stale, dn_prev = c
+        if lag:
+            f, ok_f = jax.lax.cond(stale, lambda: factor_at(x), lambda: (f, jnp.asarray(True)))
+            fresh = stale
+        else:
+            f, ok_f = factor_at(x)
+            fresh = jnp.asarray(True)
         r = residual(x, args)
-        f, ok = _factor(J, lin_rtol)
         dx = _substitute(f, -r)
-        ok = ok & jnp.all(jnp.isfinite(dx))
+        ok = ok_f & jnp.all(jnp.isfinite(dx))
         dx = jnp.where(ok, dx, 0.0)
         dn = _wnorm_max(dx, w)
         tol = atol + rtol * _wnorm_max(x + dx, w)
-        quad = dn <= tol
+        if lag:
+            known = jnp.isfinite(dn_prev) & ~fresh  # θ measured with the same factors
+            theta = jnp.where(known, dn / jnp.maximum(dn_prev, tiny), 0.0)
+            quad = jnp.where(fresh, dn <= tol, known & (theta < 1) & (theta * dn <= (1 - theta) * tol))
+            # stale factors that contract too slowly (θ > θ_max), break down, or ask for a step
+            # beyond the trust region (no θ yet on a step's first iteration): the update is not
+            # taken, and the next iteration refactors at the same point
+            reject = ~fresh & (~ok | (known & (theta > theta_max)) | (dn > max_step))
+            stale_next = reject
+            lin_fail = fresh & ~ok
+        else:
+            quad = dn <= tol
+            reject = jnp.asarray(False)
+            stale_next = jnp.asarray(False)
+            lin_fail = ~ok
         n2 = jnp.sqrt(jnp.sum((dx * w) ** 2)) if natural else jnp.sqrt(jnp.sum(r * r))
 
         # backtracking, a = 1, ½, ¼, …: residual 2-norm decrease ‖r(x + a·dx)‖₂ < ‖r(x)‖₂, or
@@ -202,49 +233,62 @@ def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_
         else:
             a = one
         a = jnp.minimum(a, max_step / jnp.maximum(dn, tiny))  # trust region on max|w·δx|
-        x = x + a * dx
-        out = (x, k + 1, ka + 1, dn, quad, lin & ok, att)
+        x = jnp.where(reject, x, x + a * dx)
+        quad = quad & ~reject
+        cost = jnp.where(fresh, 4, 1)  # the iteration cap counts a lagged iteration as ¼
+        out = (x, k + 1, ka + cost, dn, quad, lin & ~lin_fail, att, f if lag else None, stale_next,
+               jnp.where(reject, inf, dn))
         if n_att == 1:
             return out
-        ended = quad | ~ok | (ka + 1 >= max_iter)  # this attempt stops now ...
-        failed = ended & ~(quad & ok & jnp.all(jnp.isfinite(x)) & ok_of(x))  # ... without a solution
+        ended = quad | lin_fail | (ka + cost >= 4 * max_iter)  # this attempt stops now ...
+        failed = ended & ~(quad & ~lin_fail & jnp.all(jnp.isfinite(x)) & ok_of(x))  # ... without a solution
         restart = failed & (att == 0)
-        fresh = (x0s[1], k + 1, jnp.asarray(0), jnp.asarray(jnp.inf, dtype), jnp.asarray(False), jnp.asarray(True),
-                 jnp.asarray(1))
-        return jax.tree.map(lambda u, v: jnp.where(restart, u, v), fresh, out)
+        fresh_att = (x0s[1], k + 1, jnp.asarray(0), inf, jnp.asarray(False), jnp.asarray(True), jnp.asarray(1),
+                     f if lag else None, jnp.asarray(True), inf)
+        return jax.tree.map(lambda u, v: jnp.where(restart, u, v), fresh_att, out)
 
-    init = (x0, jnp.asarray(0), jnp.asarray(0), jnp.asarray(jnp.inf, dtype), jnp.asarray(False), jnp.asarray(True),
-            jnp.asarray(0))
-    x, k, _, dn, done, lin, _ = jax.lax.while_loop(cond, body, init)
+    if lag:
+        f0, valid0 = jac0
+        stale0 = ~jnp.asarray(valid0)
+    else:  # every iteration refactors: no factors carried
+        f0, stale0 = None, jnp.asarray(True)
+    init = (x0, jnp.asarray(0), jnp.asarray(0), inf, jnp.asarray(False), jnp.asarray(True), jnp.asarray(0), f0,
+            stale0, inf)
+    x, k, _, dn, done, lin, _, f, _, _ = jax.lax.while_loop(cond, body, init)
     conv = done & lin & jnp.all(jnp.isfinite(x)) & ok_of(x)
     rel = dn / jnp.maximum(_wnorm_max(x, w), tiny)
-    return x, NewtonStats(k, jnp.where(jnp.isfinite(dn), dn, jnp.inf), conv, lin), rel
+    return x, NewtonStats(k, jnp.where(jnp.isfinite(dn), dn, jnp.inf), conv, lin), rel, f
 
 
-@_partial(jax.custom_jvp, nondiff_argnums=(0, 4, 5, 6, 7, 8, 9, 10, 11))
-def _increment_solve(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, accept):
-    x, st, _ = _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step,
-                               accept)
-    return x, st
+@_partial(jax.custom_jvp, nondiff_argnums=(0, 5, 6, 7, 8, 9, 10, 11, 12, 13))
+def _increment_solve(residual, x0s, args, w, jac0, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step,
+                     accept, theta_max):
+    x, st, _, f = _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural,
+                                  max_step, accept, jac0, theta_max)
+    return x, st, f
+
+
+def _zero_tangent(tree):
+    return jax.tree.map(lambda v: jnp.zeros_like(v) if jnp.issubdtype(v.dtype, jnp.inexact)
+                        else _np.zeros(v.shape, jax.dtypes.float0), tree)
 
 
 @_increment_solve.defjvp
-def _increment_solve_jvp(residual, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, accept, primals,
-                         tangents):
-    x0s, args, w = primals
-    _, dargs, _ = tangents
-    x, st = _increment_solve(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step,
-                             accept)
+def _increment_solve_jvp(residual, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, accept, theta_max,
+                         primals, tangents):
+    x0s, args, w, jac0 = primals
+    _, dargs, _, _ = tangents
+    x, st, f = _increment_solve(residual, x0s, args, w, jac0, rtol, atol, max_iter, ls_steps, lin_rtol, natural,
+                                max_step, accept, theta_max)
+    # the exact Jacobian at the solution (the lagged factors only steered the iteration)
     J = assemble_block_tridiagonal(lambda d: residual(d, args), x)
     _, dr = jax.jvp(lambda a: residual(x, a), (args,), (dargs,))
     dx, _ = block_tridiagonal_solve(J, -dr, rtol=lin_rtol)
-    zero_st = jax.tree.map(lambda v: jnp.zeros_like(v) if jnp.issubdtype(v.dtype, jnp.inexact)
-                           else _np.zeros(v.shape, jax.dtypes.float0), st)
-    return (x, st), (dx, zero_st)
+    return (x, st, f), (dx, _zero_tangent(st), _zero_tangent(f))
 
 
 def newton_increment(residual, x0, args, weights, *, rtol=1e-10, atol=1e-12, max_iter=25, ls_steps=8, lin_rtol=0.0,
-                     natural=False, max_step=float("inf"), fallback=None, accept=None):
+                     natural=False, max_step=float("inf"), fallback=None, accept=None, jacobian=None, theta_max=0.3):
     """Newton's method for ``residual(x, args) = 0`` (x (n, b), nearest-neighbour coupled) that
     stops on the size of the Newton correction, not of the residual:
 
@@ -258,9 +302,23 @@ def newton_increment(residual, x0, args, weights, *, rtol=1e-10, atol=1e-12, max
     ``fallback``: a second initial guess, tried (in the same compiled loop, with another
     ``max_iter``) when the first attempt fails or ends at a solution that ``accept(x)`` (a
     traceable predicate, e.g. "on the principal branch") refuses; ``iterations`` counts both.
-    Returns ``(x, NewtonStats)`` with ``residual`` = last correction max|w·δx|. Differentiable in
-    ``args`` (IFT)."""
+    ``jacobian``: None (a fresh Jacobian at every iteration), or ``(factors, valid)`` from a
+    previous solve (e.g. the last time step) for a lagged Newton that refactors only when needed
+    (see :func:`_increment_loop`); then the factors it ended with are returned as well.
+    Returns ``(x, NewtonStats)`` (or ``(x, NewtonStats, factors)``) with ``residual`` = last
+    correction max|w·δx|. Differentiable in ``args`` (IFT, with the exact Jacobian at the solution)."""
     w = jnp.broadcast_to(jnp.asarray(weights, x0.dtype), x0.shape)
     x0s = (x0,) if fallback is None else (x0, fallback)
-    return _increment_solve(residual, x0s, args, jax.lax.stop_gradient(w), float(rtol), float(atol), int(max_iter),
-                            int(ls_steps), float(lin_rtol), bool(natural), float(max_step), accept)
+    jac0 = None if jacobian is None else jax.tree.map(jax.lax.stop_gradient, jacobian)
+    x, st, f = _increment_solve(residual, x0s, args, jax.lax.stop_gradient(w), jac0, float(rtol), float(atol),
+                                int(max_iter), int(ls_steps), float(lin_rtol), bool(natural), float(max_step), accept,
+                                float(theta_max))
+    if jacobian is None:
+        return x, st
+    return x, st, jax.tree.map(jax.lax.stop_gradient, f)
+
+
+def empty_factors(n, b, dtype):
+    """Placeholder block-LU factors (n blocks of size b) marked invalid: ``(factors, False)``."""
+    z = jnp.zeros((n, b, b), dtype)
+    return _BlockLU(z, z, jnp.zeros((n, b), jnp.int32), z), jnp.asarray(False)
