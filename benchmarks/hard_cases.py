@@ -29,7 +29,6 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-from jaxbeam import lie  # noqa: E402
 
 
 def soft_rod(n, dtype, E=5e6, length=0.05, radius=1e-3):

@@ -18,7 +18,6 @@ A planar-loaded scene can still buckle out of plane: the reduction is the user's
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np

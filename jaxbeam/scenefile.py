@@ -19,7 +19,6 @@ import json
 import math
 import tomllib
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 

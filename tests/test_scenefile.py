@@ -1,7 +1,6 @@
 """Scene files: validation (every problem reported with its key), round trips, building."""
 
 import copy
-import json
 from pathlib import Path
 
 import jax

@@ -12,7 +12,6 @@
 Rod sizes and scene structures are shared so that each compiles once.
 """
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest

@@ -15,7 +15,6 @@ Symplectic and momentum preserving, second order; conditionally stable (see
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 

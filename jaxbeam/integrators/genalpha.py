@@ -30,7 +30,6 @@ increment (moving bases included); their v, ω are then set by ``scene.apply_bou
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 
