@@ -44,26 +44,25 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=str(Path(__file__).parent / "results" / "gradients.json"))
+    ap.add_argument("--n", default="10,40", help="element counts (explicit Δt = 2e-5·10/N, its stable step)")
     a = ap.parse_args()
     B = jnp.array([[0.0, 0.0, 0.02], [0.01, 0.0, 0.02], [0.0, 0.01, 0.02], [0.0, 0.0, 0.01]])
-    n = 10
-    configs = [("explicit_lgvi", jb.ExplicitLGVI(dt=2e-5, check_stability=False))]
-    if hasattr(jb, "GeneralizedAlpha"):
-        configs.append(("generalized_alpha", jb.GeneralizedAlpha(1e-3, rho_inf=0.8)))
+    configs = [(n, "explicit_lgvi", jb.ExplicitLGVI(dt=2e-5 * 10 / n, check_stability=False)) for n in map(int, a.n.split(","))]
+    configs += [(n, "generalized_alpha", jb.GeneralizedAlpha(1e-3, rho_inf=0.8)) for n in map(int, a.n.split(","))]
     records = []
-    for name, integ in configs:
+    for n, name, integ in configs:
         step_list = ([100, 400, 1600] if name == "explicit_lgvi" else [25, 100]) if a.quick else (
             [100, 400, 1600, 6400] if name == "explicit_lgvi" else [25, 100, 400])
         for steps in step_list:
             for ckpt in (True, False):
                 loss = make(n, integ, steps, ckpt)
-                cf, f, pf = timeit(loss, B)
-                cg, g, pg = timeit(jax.value_and_grad(loss), B)
+                cf, f, pf = timeit(loss, B, repeat=5)
+                cg, g, pg = timeit(jax.value_and_grad(loss), B, repeat=5)
                 rec = dict(integrator=name, n_elements=n, n_steps=steps, checkpoint=ckpt, forward_s=f, grad_s=g,
                            ratio=g / f, compile_forward_s=cf, compile_grad_s=cg, peak_memory_bytes=pg,
                            forward_peak_memory_bytes=pf)
                 records.append(rec)
-                print(f"{name:18s} steps {steps:5d} ckpt {ckpt!s:5s}: forward {f:.4f} s, grad {g:.4f} s, "
+                print(f"{name:18s} N {n:3d} steps {steps:5d} ckpt {ckpt!s:5s}: forward {f:.4f} s, grad {g:.4f} s, "
                       f"ratio {g / f:5.2f}, peak {pg / 1e6:8.2f} MB")
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(records, indent=1))
@@ -74,13 +73,15 @@ def main():
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
-        for name, _ in configs:
+        for n, name, _ in configs:
             for ck, ls in ((True, "-"), (False, "--")):
-                r = [x for x in records if x["integrator"] == name and x["checkpoint"] == ck]
+                r = [x for x in records if x["integrator"] == name and x["checkpoint"] == ck and x["n_elements"] == n]
                 s = [x["n_steps"] for x in r]
-                ax[0].loglog(s, [x["peak_memory_bytes"] for x in r], ls, marker="o", label=f"{name} ckpt={ck}")
-                ax[1].semilogx(s, [x["ratio"] for x in r], ls, marker="o", label=f"{name} ckpt={ck}")
-        ax[0].set_xlabel("steps"); ax[0].set_ylabel("peak temp memory (bytes)"); ax[0].legend(fontsize=7)
+                lab = f"{name} N={n} ckpt={ck}"
+                ax[0].loglog(s, [x["peak_memory_bytes"] for x in r], ls, marker="o", label=lab)
+                ax[1].semilogx(s, [x["ratio"] for x in r], ls, marker="o", label=lab)
+        ax[1].axhline(4, color="k", lw=0.8, ls=":")
+        ax[0].set_xlabel("steps"); ax[0].set_ylabel("peak temp memory (bytes)"); ax[0].legend(fontsize=6)
         ax[1].set_xlabel("steps"); ax[1].set_ylabel("grad time / forward time")
         fig.tight_layout()
         fig.savefig(Path(a.json).with_suffix(".png"), dpi=110)
