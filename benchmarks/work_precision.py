@@ -1,9 +1,12 @@
 """Work–precision of the jaxbeam integrators on cases P1, P2 (and G1).
 
 error = max over the case's output times of |tip − reference| / ℓ, against a reference solution
-(generalized-α, ρ∞ = 0.9, on the finest mesh of the grid with a small step) whose own time error
-is estimated by rerunning it at twice its step (Richardson: |ref(Δt) − ref(2Δt)|/3) and stored in
-the JSON (records with method "reference"). Mesh error is part of every error (each config is
+(P1: generalized-α, ρ∞ = 0.9, on the finest mesh of the grid with a small step; G1: the same on
+twice the finest mesh; P2: diffrax Tsit5 at rtol = atol = 1e-10 on twice the finest mesh, because
+generalized-α's numerical damping of the undamped rod's stiff modes left its reference 5e-4ℓ off)
+whose own error is estimated — time error by rerunning it at twice its step (Richardson:
+|ref(Δt) − ref(2Δt)|/3) or at 10× its tolerance, mesh error (G1, P2) by Richardson against N/2 —
+and stored in the JSON (records with method "reference"; see :func:`reference`). Mesh error is part of every error (each config is
 compared with the finest-mesh reference). Each (method, N) is compiled once with a dynamic step
 count and dt, so compile_s (first call − second call) and wall_s (second call) are separate.
 
@@ -114,7 +117,7 @@ def grid(quick):
                    check_tol=1e-10,
                    # PyElastica: {N: fractions of its largest stable step}
                    pyelastica={10: [1, 0.5, 0.25], 20: [1, 0.5, 0.25], 40: [1, 0.5, 0.25], 80: [1, 0.5], 160: [1]}),
-        "P2": dict(save_dt=0.1, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=6.25e-5,
+        "P2": dict(save_dt=0.1, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=6.25e-5, ref_method="tsit5", ref_tol=1e-10,
                    genalpha=[4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4], midpoint=[1e-3, 5e-4, 2.5e-4],
                    diffrax_tsit5=[1e-6, 1e-8, 1e-10], diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5]},  # dense Jacobians: ~1 s/step at N = 20
                    check_tol=1e-10,
@@ -187,35 +190,9 @@ def main():
     t_start = time.perf_counter()
     for case in cases:
         g = G[case]
-        rkw = dict(rho_inf=0.9, jacobian="lagged" if g.get("genalpha_lagged") else "fresh")
-        ref = run(case, "genalpha", g["ref_N"], g["ref_dt"], g["save_dt"], g["n_saves"], **rkw)
-        ref2 = run(case, "genalpha", g["ref_N"], 2 * g["ref_dt"], g["save_dt"], g["n_saves"], **rkw)
-        L = ref["length_m"]
-        tref = np.asarray(ref["tip"])
-        gap = lambda r: float(np.max(np.linalg.norm(np.asarray(r["tip"]) - tref, axis=-1)) / L)
-        ref_err = gap(ref2) / 3
-        ref.update(method="reference", error=0.0, reference_error_estimate=ref_err,
-                   note="genalpha rho_inf=0.9; time error estimated by Richardson vs 2*dt; mesh = finest of grid")
-        if g.get("explicit_full"):  # mesh error of the reference too (order 2 in h: |ref(N) − ref(N/2)|/3)
-            half = run(case, "genalpha", g["ref_N"] // 2, g["ref_dt"], g["save_dt"], g["n_saves"], **rkw)
-            ref.update(reference_time_error_estimate=ref_err, reference_mesh_error_estimate=gap(half) / 3,
-                       reference_error_estimate=ref_err + gap(half) / 3,
-                       note="genalpha rho_inf=0.9; error estimate = time error (Richardson vs 2*dt) + mesh error "
-                            "(Richardson vs N/2 at the same dt); mesh = twice the finest of the grid")
-            ref_err = ref["reference_error_estimate"]
-        records.append(ref)
-        print(f"[{case}] reference N={g['ref_N']} dt={g['ref_dt']:.3g}: est. error {ref_err:.2e} ℓ "
-              f"(wall {ref['wall_s']:.3g} s)", flush=True)
-        if g.get("check_tol"):
-            chk = run_diffrax(case, "tsit5", g["ref_N"], g["check_tol"], g["save_dt"], g["n_saves"])
-            gap = float(np.max(np.linalg.norm(np.asarray(chk["tip"]) - tref, axis=-1)) / L) if chk["converged"] else float("nan")
-            chk.update(method="reference_check", error=gap, gap_to_reference=gap, reference_error_estimate=ref_err,
-                       note="diffrax Tsit5 on the reference mesh at rtol = atol = tolerance: independent check of the "
-                            "reference's time error (same semi-discrete ODE)")
-            records.append(chk)
-            print(f"[{case}] reference check: diffrax tsit5 tol={g['check_tol']:g} on N={g['ref_N']}: "
-                  f"|tip − ref|/ℓ = {gap:.2e} (reference's own estimate {ref_err:.2e}); "
-                  f"wall={chk['wall_s']:.3g}s compile={chk['compile_s']:.3g}s steps={chk['num_steps']}", flush=True)
+        refs, tref, ref_err = reference(case, g)
+        records += refs
+        L = refs[0]["length_m"]
         for n in g["Ns"]:
             todo = [("genalpha", dt, dict(rho_inf=0.8, jacobian="fresh")) for dt in g["genalpha"]]
             if g.get("genalpha_lagged"):
@@ -255,7 +232,8 @@ def main():
     else:
         records += pyelastica_records(G, cases, {r["case"]: r for r in records if r["method"] == "reference"})
     for case in cases:  # every method's error against the independent diffrax check as well
-        chk = [r for r in records if r["case"] == case and r["method"] == "reference_check" and r["converged"]]
+        chk = [r for r in records if r["case"] == case and r["method"] == "reference_check" and r["converged"]
+               and r.get("tolerance") is not None]  # a diffrax check (not the generalized-α check of a diffrax reference)
         if chk:
             tc = np.asarray(chk[0]["tip"])
             L = chk[0]["length_m"]
@@ -275,6 +253,64 @@ def main():
     Path(a.json).write_text(json.dumps(records, indent=1))
     summarize(records)
     plot(records, Path(a.json).with_suffix(".png"))
+
+
+def reference(case, g):
+    """The case's reference run and its independent check: ``(records, reference tips, error
+    estimate)``. Default: generalized-α (ρ∞ = 0.9) at ``ref_N``/``ref_dt``, time error by Richardson
+    against 2·Δt (plus, with ``explicit_full``, mesh error by Richardson against N/2), checked by a
+    diffrax Tsit5 run at ``check_tol``. With ``ref_method="tsit5"``: diffrax Tsit5 at
+    rtol = atol = ``ref_tol`` (resolves every mode of the semi-discrete ODE; its time error bounded
+    by the gap to a 10× looser run, its mesh error by Richardson against N/2), checked by the
+    generalized-α run."""
+    n_ref, sd, ns = g["ref_N"], g["save_dt"], g["n_saves"]
+    rkw = dict(rho_inf=0.9, jacobian="lagged" if g.get("genalpha_lagged") else "fresh")
+    out = []
+    if g.get("ref_method") == "tsit5":
+        ref = run_diffrax(case, "tsit5", n_ref, g["ref_tol"], sd, ns)
+        loose = run_diffrax(case, "tsit5", n_ref, 10 * g["ref_tol"], sd, ns)
+        half = run_diffrax(case, "tsit5", n_ref // 2, g["ref_tol"], sd, ns)
+    else:
+        ref = run(case, "genalpha", n_ref, g["ref_dt"], sd, ns, **rkw)
+        loose = run(case, "genalpha", n_ref, 2 * g["ref_dt"], sd, ns, **rkw)
+        half = run(case, "genalpha", n_ref // 2, g["ref_dt"], sd, ns, **rkw) if g.get("explicit_full") else None
+    L = ref["length_m"]
+    tref = np.asarray(ref["tip"])
+    gap = lambda r: float(np.max(np.linalg.norm(np.asarray(r["tip"]) - tref, axis=-1)) / L)
+    if g.get("ref_method") == "tsit5":
+        t_err, m_err = gap(loose), gap(half) / 3
+        ref.update(method="reference", error=0.0, reference_error_estimate=t_err + m_err,
+                   reference_time_error_estimate=t_err, reference_mesh_error_estimate=m_err,
+                   note=f"diffrax tsit5 at rtol = atol = {g['ref_tol']:g}; error estimate = time error (gap to the run at "
+                        "10x the tolerance, an upper bound) + mesh error (Richardson vs N/2); mesh = twice the finest of the grid")
+    elif half is not None:
+        t_err, m_err = gap(loose) / 3, gap(half) / 3
+        ref.update(method="reference", error=0.0, reference_error_estimate=t_err + m_err,
+                   reference_time_error_estimate=t_err, reference_mesh_error_estimate=m_err,
+                   note="genalpha rho_inf=0.9; error estimate = time error (Richardson vs 2*dt) + mesh error "
+                        "(Richardson vs N/2 at the same dt); mesh = twice the finest of the grid")
+    else:
+        ref.update(method="reference", error=0.0, reference_error_estimate=gap(loose) / 3,
+                   note="genalpha rho_inf=0.9; time error estimated by Richardson vs 2*dt; mesh = finest of grid")
+    ref_err = ref["reference_error_estimate"]
+    out.append(ref)
+    print(f"[{case}] reference ({ref['method']} N={n_ref}): est. error {ref_err:.2e} ℓ (wall {ref['wall_s']:.3g} s)",
+          flush=True)
+    if g.get("ref_method") == "tsit5":
+        chk = run(case, "genalpha", n_ref, g["ref_dt"], sd, ns, **rkw)
+        what = f"generalized-α rho_inf=0.9 dt={g['ref_dt']:g} on the reference mesh"
+    elif g.get("check_tol"):
+        chk = run_diffrax(case, "tsit5", n_ref, g["check_tol"], sd, ns)
+        what = (f"diffrax Tsit5 on the reference mesh at rtol = atol = {g['check_tol']:g}: independent check of the "
+                "reference's time error (same semi-discrete ODE)")
+    else:
+        return out, tref, ref_err
+    cg = gap(chk) if chk["converged"] else float("nan")
+    chk.update(method="reference_check", error=cg, gap_to_reference=cg, reference_error_estimate=ref_err, note=what)
+    out.append(chk)
+    print(f"[{case}] reference check ({what}): |tip − ref|/ℓ = {cg:.2e} (reference's own estimate {ref_err:.2e}); "
+          f"wall={chk['wall_s']:.3g}s", flush=True)
+    return out, tref, ref_err
 
 
 _META = {"reference", "reference_check", "pyelastica_stability", "pyelastica_skipped", "targets"}
