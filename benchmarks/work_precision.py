@@ -294,7 +294,7 @@ def reference(case, g):
                    note="genalpha rho_inf=0.9; time error estimated by Richardson vs 2*dt; mesh = finest of grid")
     ref_err = ref["reference_error_estimate"]
     out.append(ref)
-    print(f"[{case}] reference ({ref['method']} N={n_ref}): est. error {ref_err:.2e} ℓ (wall {ref['wall_s']:.3g} s)",
+    print(f"[{case}] reference ({g.get('ref_method', 'genalpha')} N={n_ref}): est. error {ref_err:.2e} ℓ (wall {ref['wall_s']:.3g} s)",
           flush=True)
     if g.get("ref_method") == "tsit5":
         chk = run(case, "genalpha", n_ref, g["ref_dt"], sd, ns, **rkw)
