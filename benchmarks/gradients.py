@@ -1,7 +1,11 @@
 """Cost of gradients through rollouts: time of loss-and-gradient over time of the forward rollout,
 and compiled peak memory against the number of steps (with and without checkpointing).
 
-    python benchmarks/gradients.py [--quick] [--json PATH]
+    python benchmarks/gradients.py [--quick] [--json PATH] [--n 10,40]
+
+``--quick`` (under 3 minutes: N = 10, explicit 100/400/1600 steps with and without checkpointing,
+generalized-α 25/100 steps with it) is a smoke run; the default runs N = 10 and 40, explicit up to
+6400 steps and generalized-α up to 400, both with and without checkpointing.
 
 Records (integrator, n_elements, n_steps, checkpoint, forward_s, grad_s, ratio,
 peak_memory_bytes) go to ``benchmarks/results/gradients.json`` and a PNG beside it. Peak memory is
@@ -44,8 +48,10 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=str(Path(__file__).parent / "results" / "gradients.json"))
-    ap.add_argument("--n", default="10,40", help="element counts (explicit Δt = 2e-5·10/N, its stable step)")
+    ap.add_argument("--n", default=None, help="element counts (explicit Δt = 2e-5·10/N, its stable step); "
+                                              "default 10,40 (--quick: 10)")
     a = ap.parse_args()
+    a.n = a.n or ("10" if a.quick else "10,40")
     B = jnp.array([[0.0, 0.0, 0.02], [0.01, 0.0, 0.02], [0.0, 0.01, 0.02], [0.0, 0.0, 0.01]])
     configs = [(n, "explicit_lgvi", jb.ExplicitLGVI(dt=2e-5 * 10 / n, check_stability=False)) for n in map(int, a.n.split(","))]
     configs += [(n, "generalized_alpha", jb.GeneralizedAlpha(1e-3, rho_inf=0.8)) for n in map(int, a.n.split(","))]
@@ -54,7 +60,7 @@ def main():
         step_list = ([100, 400, 1600] if name == "explicit_lgvi" else [25, 100]) if a.quick else (
             [100, 400, 1600, 6400] if name == "explicit_lgvi" else [25, 100, 400])
         for steps in step_list:
-            for ckpt in (True, False):
+            for ckpt in ((True,) if (a.quick and name == "generalized_alpha") else (True, False)):
                 loss = make(n, integ, steps, ckpt)
                 cf, f, pf = timeit(loss, B, repeat=5)
                 cg, g, pg = timeit(jax.value_and_grad(loss), B, repeat=5)

@@ -149,17 +149,18 @@ def _wnorm_max(x, w):
 
 
 def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_rtol, natural, max_step, accept,
-                    jac0=None, theta_max=0.3):
+                    jac0=None, theta_max=0.2):
     """Newton from ``x0s[0]``; when that attempt ends unconverged (or converged to a solution
     ``accept`` refuses) and a second guess ``x0s[1]`` is given, once more from it — in the same
     loop, so the solver appears once in the compiled program.
 
     ``jac0`` (``(factors, valid)``, or None for a fresh Jacobian at every iteration): a lagged
     (simplified) Newton that iterates with the given block-LU factors and refactors only when they
-    are invalid, when the contraction θ = |δ_k|/|δ_{k−1}| exceeds ``theta_max`` (the update is
-    rejected when θ ≥ 1) or when a lagged solve breaks down. A lagged iteration converges linearly,
-    so it stops on the estimated remaining error θ/(1−θ)·|δ| ≤ tol (Hairer & Wanner IV.8); a fresh
-    one stops on |δ| ≤ tol as before."""
+    are invalid or a lagged iteration fails — contraction θ = |δ_k|/|δ_{k−1}| above ``theta_max``,
+    a breakdown, or a correction beyond the trust region ``max_step``: that update is not taken and
+    the next iteration refactors at the same point. A lagged iteration converges linearly, so it
+    stops on the estimated remaining error θ/(1−θ)·|δ| ≤ tol (Hairer & Wanner IV.8); a fresh one
+    stops on |δ| ≤ tol as before. ``max_iter`` counts a lagged iteration as ¼."""
     x0 = x0s[0]
     dtype = x0.dtype
     tiny = jnp.finfo(dtype).tiny
@@ -288,7 +289,7 @@ def _increment_solve_jvp(residual, rtol, atol, max_iter, ls_steps, lin_rtol, nat
 
 
 def newton_increment(residual, x0, args, weights, *, rtol=1e-10, atol=1e-12, max_iter=25, ls_steps=8, lin_rtol=0.0,
-                     natural=False, max_step=float("inf"), fallback=None, accept=None, jacobian=None, theta_max=0.3):
+                     natural=False, max_step=float("inf"), fallback=None, accept=None, jacobian=None, theta_max=0.2):
     """Newton's method for ``residual(x, args) = 0`` (x (n, b), nearest-neighbour coupled) that
     stops on the size of the Newton correction, not of the residual:
 

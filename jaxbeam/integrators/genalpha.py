@@ -193,7 +193,8 @@ class GeneralizedAlpha(AbstractIntegrator):
     the Jacobian at every Newton iteration) or "lagged" (keep the block-LU factors from iteration to
     iteration and from step to step, refactor only when a lagged iteration contracts by less than
     ``theta_max``, breaks down or leaves the trust region; stop on the estimated error
-    θ/(1−θ)·|δ|): 1.4–3× faster single rollouts (10× with ``Inextensible()``), same results to the
+    θ/(1−θ)·|δ|; ``iterations`` then counts lagged iterations too, and ``max_iter`` counts each as
+    ¼): 1.4–3× faster single rollouts (10× with ``Inextensible()``), same results to the
     Newton tolerance, same derivatives (the implicit-function tangent always uses the exact
     Jacobian at the solution). Under ``vmap`` every lane pays for any lane's refactorisation
     (``lax.cond`` becomes a select), so batches are faster with "fresh". An unconverged step is
