@@ -125,7 +125,7 @@ def grid(quick):
         "G1": dict(save_dt=0.2, n_saves=5, Ns=[10, 20, 40], ref_N=80, ref_dt=1.5625e-4,
                    genalpha=[0.05, 0.02, 0.01, 0.005, 0.0025, 0.00125, 6.25e-4], midpoint=[], diffrax_tsit5=[],
                    diffrax_kvaerno5={10: [1e-3, 1e-4, 1e-5], 20: [1e-4]}, check_tol=None,
-                   genalpha_lagged=True, explicit_full=True),
+                   genalpha_lagged=True, explicit_full=True, ref_mesh_estimate=True),
     }
 
 
@@ -258,45 +258,42 @@ def main():
 def reference(case, g):
     """The case's reference run and its independent check: ``(records, reference tips, error
     estimate)``. Default: generalized-α (ρ∞ = 0.9) at ``ref_N``/``ref_dt``, time error by Richardson
-    against 2·Δt (plus, with ``explicit_full``, mesh error by Richardson against N/2), checked by a
-    diffrax Tsit5 run at ``check_tol``. With ``ref_method="tsit5"``: diffrax Tsit5 at
-    rtol = atol = ``ref_tol`` (resolves every mode of the semi-discrete ODE; its time error bounded
-    by the gap to a 10× looser run, its mesh error by Richardson against N/2), checked by the
-    generalized-α run."""
+    against 2·Δt, checked by a diffrax Tsit5 run at ``check_tol``. With ``ref_method="tsit5"``:
+    diffrax Tsit5 at rtol = atol = ``ref_tol`` (resolves every mode of the semi-discrete ODE; its
+    time error bounded by the gap to a 10× looser run), checked by the generalized-α run. With
+    ``ref_mesh_estimate`` (always for Tsit5) the mesh error is estimated too, by Richardson against
+    the same reference on N/2."""
     n_ref, sd, ns = g["ref_N"], g["save_dt"], g["n_saves"]
     rkw = dict(rho_inf=0.9, jacobian="lagged" if g.get("genalpha_lagged") else "fresh")
     out = []
-    if g.get("ref_method") == "tsit5":
-        ref = run_diffrax(case, "tsit5", n_ref, g["ref_tol"], sd, ns)
-        loose = run_diffrax(case, "tsit5", n_ref, 10 * g["ref_tol"], sd, ns)
-        half = run_diffrax(case, "tsit5", n_ref // 2, g["ref_tol"], sd, ns)
+    tsit5 = g.get("ref_method") == "tsit5"
+    if tsit5:
+        one = lambda n, tol: run_diffrax(case, "tsit5", n, tol, sd, ns)
+        ref, loose = one(n_ref, g["ref_tol"]), one(n_ref, 10 * g["ref_tol"])
+        half = one(n_ref // 2, g["ref_tol"])
+        what = (f"diffrax tsit5 at rtol = atol = {g['ref_tol']:g}; time error = gap to the run at 10x the "
+                "tolerance (an upper bound)")
     else:
-        ref = run(case, "genalpha", n_ref, g["ref_dt"], sd, ns, **rkw)
-        loose = run(case, "genalpha", n_ref, 2 * g["ref_dt"], sd, ns, **rkw)
-        half = run(case, "genalpha", n_ref // 2, g["ref_dt"], sd, ns, **rkw) if g.get("explicit_full") else None
+        one = lambda n, dt: run(case, "genalpha", n, dt, sd, ns, **rkw)
+        ref, loose = one(n_ref, g["ref_dt"]), one(n_ref, 2 * g["ref_dt"])
+        half = one(n_ref // 2, g["ref_dt"]) if g.get("ref_mesh_estimate") else None
+        what = "genalpha rho_inf=0.9; time error by Richardson vs 2*dt"
     L = ref["length_m"]
     tref = np.asarray(ref["tip"])
     gap = lambda r: float(np.max(np.linalg.norm(np.asarray(r["tip"]) - tref, axis=-1)) / L)
-    if g.get("ref_method") == "tsit5":
-        t_err, m_err = gap(loose), gap(half) / 3
-        ref.update(method="reference", error=0.0, reference_error_estimate=t_err + m_err,
-                   reference_time_error_estimate=t_err, reference_mesh_error_estimate=m_err,
-                   note=f"diffrax tsit5 at rtol = atol = {g['ref_tol']:g}; error estimate = time error (gap to the run at "
-                        "10x the tolerance, an upper bound) + mesh error (Richardson vs N/2); mesh = twice the finest of the grid")
-    elif half is not None:
-        t_err, m_err = gap(loose) / 3, gap(half) / 3
-        ref.update(method="reference", error=0.0, reference_error_estimate=t_err + m_err,
-                   reference_time_error_estimate=t_err, reference_mesh_error_estimate=m_err,
-                   note="genalpha rho_inf=0.9; error estimate = time error (Richardson vs 2*dt) + mesh error "
-                        "(Richardson vs N/2 at the same dt); mesh = twice the finest of the grid")
-    else:
-        ref.update(method="reference", error=0.0, reference_error_estimate=gap(loose) / 3,
-                   note="genalpha rho_inf=0.9; time error estimated by Richardson vs 2*dt; mesh = finest of grid")
+    t_err = gap(loose) if tsit5 else gap(loose) / 3
+    ref.update(method="reference", error=0.0, reference_error_estimate=t_err, note=f"{what}; mesh = finest of grid")
+    if half is not None:
+        m_err = gap(half) / 3
+        ref.update(reference_error_estimate=t_err + m_err, reference_time_error_estimate=t_err,
+                   reference_mesh_error_estimate=m_err,
+                   note=f"{what}; error estimate = time error + mesh error (Richardson vs N/2); mesh = twice the "
+                        "finest of the grid")
     ref_err = ref["reference_error_estimate"]
     out.append(ref)
     print(f"[{case}] reference ({g.get('ref_method', 'genalpha')} N={n_ref}): est. error {ref_err:.2e} ℓ (wall {ref['wall_s']:.3g} s)",
           flush=True)
-    if g.get("ref_method") == "tsit5":
+    if tsit5:
         chk = run(case, "genalpha", n_ref, g["ref_dt"], sd, ns, **rkw)
         what = f"generalized-α rho_inf=0.9 dt={g['ref_dt']:g} on the reference mesh"
     elif g.get("check_tol"):
@@ -423,8 +420,8 @@ def targets(records, case):
 
 def stiff_target(records, case):
     """The stiff-case target: wall time of jaxbeam's explicit integrator over that of generalized-α,
-    each the fastest run of the grid reaching the error level (explicit on G1: first output interval
-    run, wall time extrapolated to the whole run, error over that interval)."""
+    each the fastest run of the grid reaching the error level (whole-horizon runs; only ``--quick``
+    runs the explicit integrator over the first output interval and extrapolates its wall time)."""
     rs = [r for r in records if r["case"] == case and np.isfinite(r.get("error", np.nan)) and r.get("converged", True)]
     t = dict(case=case, method="targets", n_elements=0, dt=None, wall_s=None, compile_s=None, error=float("nan"), tip=[])
     for tol in (1e-3, 1e-2):

@@ -198,12 +198,10 @@ def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_
             # beyond the trust region (no θ yet on a step's first iteration): the update is not
             # taken, and the next iteration refactors at the same point
             reject = ~fresh & (~ok | (known & (theta > theta_max)) | (dn > max_step))
-            stale_next = reject
             lin_fail = fresh & ~ok
         else:
             quad = dn <= tol
             reject = jnp.asarray(False)
-            stale_next = jnp.asarray(False)
             lin_fail = ~ok
         n2 = jnp.sqrt(jnp.sum((dx * w) ** 2)) if natural else jnp.sqrt(jnp.sum(r * r))
 
@@ -237,7 +235,7 @@ def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_
         x = jnp.where(reject, x, x + a * dx)
         quad = quad & ~reject
         cost = jnp.where(fresh, 4, 1)  # the iteration cap counts a lagged iteration as ¼
-        out = (x, k + 1, ka + cost, dn, quad, lin & ~lin_fail, att, f if lag else None, stale_next,
+        out = (x, k + 1, ka + cost, dn, quad, lin & ~lin_fail, att, f if lag else None, reject,
                jnp.where(reject, inf, dn))
         if n_att == 1:
             return out
