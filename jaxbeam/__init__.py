@@ -27,9 +27,17 @@ from .energy import (
     applied_forces as applied_forces,
     dissipative_forces as dissipative_forces,
     elastic_energy as elastic_energy,
+    elastic_forces as elastic_forces,
     internal_forces as internal_forces,
     kinetic_energy as kinetic_energy,
+    magnetic_forces as magnetic_forces,
     potential_energy as potential_energy,
+)
+from .strain_map import (
+    StrainGeometry as StrainGeometry,
+    strain_geometry as strain_geometry,
+    strain_pullback as strain_pullback,
+    strain_pushforward as strain_pushforward,
 )
 from .fields import (
     AbstractField as AbstractField,

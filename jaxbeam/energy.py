@@ -1,10 +1,14 @@
 """Discrete energies of a scene and the generalised forces they produce.
 
 Energy first: elastic (2.8) with rest strains, gravity and magnetic potential (2.10), kinetic
-(2.7). Forces are the gradient of the discrete potential with rotations perturbed on the right,
-``R_j exp(hat(δθ_j))``, so torques come out as physical body-frame vectors. The magnetic torque
-``μ × Rᵀb`` and force ``(∂φb)ᵀRμ`` therefore follow from the energy with the correct sign (the
-seed's (2.43)/(3.1) print the couple with the opposite sign; its power balance (3.6) has it right).
+(2.7). Forces are minus the gradient of the discrete potential with rotations perturbed on the
+right, ``R_j exp(hat(δθ_j))``, so torques come out as physical body-frame vectors. They are
+written out in closed form (the elastic ones through the transpose of the strain map,
+:mod:`jaxbeam.strain_map`), so that their derivatives — Newton Jacobians, gradients through
+rollouts — are first-order automatic differentiation, not second derivatives of the energy; a
+test checks them against the automatic gradient of the energies. The magnetic torque ``μ × Rᵀb``
+and force ``(∂φb)ᵀRμ`` follow from the energy with the correct sign (the seed's (2.43)/(3.1)
+print the couple with the opposite sign; its power balance (3.6) has it right).
 """
 
 from __future__ import annotations
@@ -15,8 +19,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .lie import exp_so3, log_so3
+from .lie import log_so3
 from .rod import Rod, element_strains
+from .strain_map import strain_geometry, strain_pullback
 
 __all__ = [
     "elastic_energy",
@@ -25,6 +30,8 @@ __all__ = [
     "potential_energy",
     "kinetic_energy",
     "applied_forces",
+    "elastic_forces",
+    "magnetic_forces",
     "internal_forces",
     "dissipative_forces",
 ]
@@ -72,21 +79,37 @@ def kinetic_energy(rod: Rod, v, omega):
     )
 
 
-def _perturbed(fn, phi, R):
-    """Gradient of ``fn(phi, R)`` w.r.t. ``phi`` and the right-trivialised rotation increments."""
+def elastic_forces(rod: Rod, phi, R, stretch=True):
+    """Minus the gradient of :func:`elastic_energy`: nodal spatial forces and body torques
+    (N+1, 3), in closed form (:func:`jaxbeam.strain_map.strain_pullback` of the section stresses
+    ``h C(ε−ε₀)``, ``h K(κ−κ₀)``)."""
+    g = strain_geometry(phi, R, rod.h)
+    hh = rod.h[:, None]
+    nu = hh * rod.C * (g.eps - rod.eps0) if stretch else jnp.zeros_like(g.eps)
+    gp, gt = strain_pullback(g, nu, hh * rod.K * (g.kappa - rod.kappa0))
+    return -gp, -gt
 
-    def wrapped(phi, dtheta):
-        return fn(phi, R @ jax.vmap(exp_so3)(dtheta))
 
-    return jax.grad(wrapped, argnums=(0, 1))(phi, jnp.zeros_like(phi))
+def magnetic_forces(rod: Rod, field, phi, R, t):
+    """Minus the gradient of :func:`magnetic_energy`: the field-gradient force ``(∂φb)ᵀRμ`` and
+    the body torque ``μ × Rᵀb`` of the nodal dipoles."""
+    mu = rod.node_dipole()
+    b, pull = jax.vjp(lambda p: jax.vmap(field, in_axes=(0, None))(p, t), phi)
+    (f,) = pull(jnp.einsum("nij,nj->ni", R, mu))
+    return f, jnp.cross(mu, jnp.einsum("nji,nj->ni", R, b))
 
 
 @eqx.filter_jit
 def applied_forces(scene, phi, R, t):
     """Nodal spatial forces ``f`` (N+1, 3) and body torques ``tau`` (N+1, 3) from the potential
-    and the external loads, at time ``t``. Constrained nodes are not masked here."""
-    g_phi, g_th = _perturbed(lambda p, r: potential_energy(scene, p, r, t), phi, R)
-    f, tau = -g_phi, -g_th
+    (minus its gradient with rotations perturbed on the right, in closed form) and the external
+    loads, at time ``t``. Constrained nodes are not masked here."""
+    f, tau = elastic_forces(scene.rod, phi, R, stretch=getattr(scene, "constraint", None) is None)
+    if scene.gravity is not None:
+        f = f + scene.rod.node_mass()[:, None] * jnp.asarray(scene.gravity, phi.dtype)
+    if scene.field is not None:
+        fm, tm = magnetic_forces(scene.rod, scene.field, phi, R, t)
+        f, tau = f + fm, tau + tm
     w = scene.rod.node_weights()
     for load in scene.loads:
         fl, tl = load.nodal(phi, R, t, w)
@@ -98,33 +121,26 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt):
     """Discrete Lagrange–d'Alembert dissipative forces for the step ``(φ_prev, R_prev) → (φ, R)``.
 
     Kelvin–Voigt damping uses the strain rates ``(ε(q) − ε(q_prev))/Δt`` and ``(κ(q) − κ(q_prev))/Δt``;
-    drag uses ``(φ − φ_prev)/Δt`` and ``log(R_prevᵀR)/Δt``. Each is the gradient (right-trivialised)
-    of a quadratic pseudo-potential evaluated at ``q``, i.e. the force of the Rayleigh potential
-    (3.3) at the step's mean rates. Returns zeros when the scene has neither."""
-    if scene.damping is None and scene.drag is None:
-        return jnp.zeros_like(phi), jnp.zeros_like(phi)
+    drag uses ``(φ − φ_prev)/Δt`` and ``log(R_prevᵀR)/Δt``. Each is minus the gradient
+    (right-trivialised) of a quadratic pseudo-potential evaluated at ``q``, i.e. the force of the
+    Rayleigh potential (3.3) at the step's mean rates (the rotational drag torque is
+    ``−c_rot w log(R_prevᵀR)/Δt`` exactly, since ``dexp_r_inv(θ)ᵀθ = θ``). Returns zeros when the
+    scene has neither."""
+    f, tau = jnp.zeros_like(phi), jnp.zeros_like(phi)
     rod = scene.rod
-    eps_p, kap_p = element_strains(phi_prev, R_prev, rod.h)
-
-    def pseudo(p, r):
-        D = 0.0
-        if scene.damping is not None:
-            eps, kap = element_strains(p, r, rod.h)
-            de, dk = eps - eps_p, kap - kap_p
-            F = jnp.broadcast_to(scene.damping.F, de.shape)
-            G = jnp.broadcast_to(scene.damping.G, dk.shape)
-            D = D + 0.5 * jnp.sum(rod.h * (jnp.sum(F * de * de, -1) + jnp.sum(G * dk * dk, -1))) / dt
-        if scene.drag is not None:
-            w = rod.node_weights()
-            dphi = p - phi_prev
-            dth = jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_prev, r))
-            c = jnp.broadcast_to(scene.drag.c, w.shape) * w
-            cr = jnp.broadcast_to(scene.drag.c_rot, w.shape) * w
-            D = D + 0.5 * (jnp.sum(c * jnp.sum(dphi * dphi, -1)) + jnp.sum(cr * jnp.sum(dth * dth, -1))) / dt
-        return D
-
-    g_phi, g_th = _perturbed(pseudo, phi, R)
-    return -g_phi, -g_th
+    if scene.damping is not None:
+        g = strain_geometry(phi, R, rod.h)
+        eps_p, kap_p = element_strains(phi_prev, R_prev, rod.h)
+        hh = rod.h[:, None] / dt
+        gp, gt = strain_pullback(g, hh * scene.damping.F * (g.eps - eps_p), hh * scene.damping.G * (g.kappa - kap_p))
+        f, tau = f - gp, tau - gt
+    if scene.drag is not None:
+        w = rod.node_weights()
+        c = (jnp.broadcast_to(scene.drag.c, w.shape) * w)[:, None] / dt
+        cr = (jnp.broadcast_to(scene.drag.c_rot, w.shape) * w)[:, None] / dt
+        dth = jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_prev, R))
+        f, tau = f - c * (phi - phi_prev), tau - cr * dth
+    return f, tau
 
 
 def internal_forces(rod: Rod, phi, R):

@@ -35,7 +35,7 @@ def _solve_small(J, r):
     return jnp.linalg.solve(J, r)
 
 
-def _iterate(residual, x0, args, rtol, max_iter):
+def _iterate(residual, jac, x0, args, rtol, max_iter):
     scale = jnp.maximum(jnp.max(jnp.abs(residual(jnp.zeros_like(x0), args))), jnp.finfo(x0.dtype).tiny)
     tol = rtol * scale
 
@@ -45,8 +45,7 @@ def _iterate(residual, x0, args, rtol, max_iter):
 
     def body(c):
         x, r, k = c
-        J = jax.jacfwd(residual)(x, args)
-        x = x - _solve_small(J, r)
+        x = x - _solve_small(jac(x, args), r)
         return x, residual(x, args), k + 1
 
     x, r, k = jax.lax.while_loop(cond, body, (x0, residual(x0, args), jnp.asarray(0)))
@@ -54,32 +53,33 @@ def _iterate(residual, x0, args, rtol, max_iter):
     return x, k, rel
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 3, 4))
-def _solve(residual, x0, args, rtol, max_iter):
-    x, k, rel = _iterate(residual, x0, args, rtol, max_iter)
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 4, 5))
+def _solve(residual, jac, x0, args, rtol, max_iter):
+    x, k, rel = _iterate(residual, jac, x0, args, rtol, max_iter)
     return x, k.astype(x.dtype), rel
 
 
 @_solve.defjvp
-def _solve_jvp(residual, rtol, max_iter, primals, tangents):
+def _solve_jvp(residual, jac, rtol, max_iter, primals, tangents):
     x0, args = primals
     _, dargs = tangents
-    x, k, rel = _solve(residual, x0, args, rtol, max_iter)
-    J = jax.jacfwd(residual)(x, args)
+    x, k, rel = _solve(residual, jac, x0, args, rtol, max_iter)
+    J = jac(x, args)
     _, dr = jax.jvp(lambda a: residual(x, a), (args,), (dargs,))
     dx = -_solve_small(J, dr)
     return (x, k, rel), (dx, jnp.zeros_like(k), jnp.zeros_like(rel))
 
 
-def newton_small(residual, x0, args, *, rtol=None, max_iter=20):
+def newton_small(residual, x0, args, *, rtol=None, max_iter=20, jacobian=None):
     """Solve ``residual(x, args) = 0`` by Newton's method from ``x0``.
 
     Stops when ``max|r| ≤ rtol · max|residual(0, args)|`` (default ``rtol = 10·eps``) or after
     ``max_iter`` iterations. Returns ``(x, iterations, relative_residual)``; the caller decides
-    whether the residual is acceptable. Differentiable in ``args`` (implicit function theorem)."""
+    whether the residual is acceptable. Differentiable in ``args`` (implicit function theorem).
+    ``jacobian(x, args)``: the residual's Jacobian in closed form (default: ``jax.jacfwd``)."""
     if rtol is None:
         rtol = 10 * float(jnp.finfo(jnp.result_type(x0)).eps)
-    x, k, rel = _solve(residual, x0, args, rtol, max_iter)
+    x, k, rel = _solve(residual, jacobian or jax.jacfwd(residual), x0, args, rtol, max_iter)
     return x, jax.lax.stop_gradient(k).astype(jnp.int32), jax.lax.stop_gradient(rel)
 
 

@@ -123,9 +123,12 @@ def forward_and_reverse(loss):
     return jax.jit(both)
 
 
-def fd_directional(f, p0, v0, dp, dv, rel_step=1e-3):
+def fd_directional(f, p0, v0, dp, dv, rel_step=2e-3):
     """Fourth-order central difference of ``f(p, v)`` along ``(dp, dv)`` (Richardson of two
-    central quotients)."""
+    central quotients). The step: the implicit rollouts' losses carry ~1e-11 of solver round-off,
+    which a quotient at 1e-3 amplifies to ~1e-6 relative (measured on the midpoint EA case:
+    2.7e-6 at 5e-4, 1.1e-6 at 1e-3, 1.6e-7 at 2e-3, 1.2e-7 at 4e-3 — the truncation error is
+    below that), so 2e-3."""
     c = lambda e: (f(jax.tree.map(lambda a, b: a + e * b, p0, dp), v0 + e * dv)
                    - f(jax.tree.map(lambda a, b: a - e * b, p0, dp), v0 - e * dv)) / (2 * e)
     return float((4 * c(rel_step / 2) - c(rel_step)) / 3)

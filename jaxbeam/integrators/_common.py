@@ -6,8 +6,8 @@ import jax
 import jax.numpy as jnp
 
 from ..lie import exp_so3, log_so3
-from ..rod import element_strains
 from ..scene import RodState
+from ..strain_map import strain_geometry, strain_pullback, strain_pushforward
 
 _vexp = jax.vmap(exp_so3)
 _vlog = jax.vmap(log_so3)
@@ -44,22 +44,18 @@ def prescribe_increment(scene, state, guess, t1, reference):
 
 def strain_rates(rod, phi, R, v, omega):
     """Exact strain rates ``(ε̇, κ̇)`` of the discrete strains along the velocity ``(v, ω_body)``."""
-    fn = lambda p, th: element_strains(p, R @ _vexp(th), rod.h)
-    _, (de, dk) = jax.jvp(fn, (phi, jnp.zeros_like(phi)), (v, omega))
-    return de, dk
+    return strain_pushforward(strain_geometry(phi, R, rod.h), v, omega)
 
 
 def kv_force(scene, phi, R, eps_dot, kap_dot):
     """Kelvin–Voigt force (spatial f, body τ) at ``(φ, R)`` for given strain rates:
     ``−Σ h (F ε̇·∂ε/∂q + G κ̇·∂κ/∂q)`` (right-trivialised), i.e. the strain-map transpose applied to
-    the viscous stresses — a vector–Jacobian product, so the force stays differentiable in the
-    rates (Newton Jacobians and implicit-function derivatives see the velocity dependence)."""
+    the viscous stresses (closed form, differentiable in the rates, so Newton Jacobians and
+    implicit-function derivatives see the velocity dependence)."""
     rod = scene.rod
-    Fd = jnp.broadcast_to(scene.damping.F, eps_dot.shape)
-    Gd = jnp.broadcast_to(scene.damping.G, kap_dot.shape)
-    fn = lambda p, th: element_strains(p, R @ _vexp(th), rod.h)
-    _, pullback = jax.vjp(fn, phi, jnp.zeros_like(phi))
-    gp, gt = pullback((rod.h[:, None] * Fd * eps_dot, rod.h[:, None] * Gd * kap_dot))
+    hh = rod.h[:, None]
+    gp, gt = strain_pullback(strain_geometry(phi, R, rod.h), hh * scene.damping.F * eps_dot,
+                             hh * scene.damping.G * kap_dot)
     return -gp, -gt
 
 

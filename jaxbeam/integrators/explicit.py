@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from ..energy import applied_forces, dissipative_forces
-from ..lie import cayley
+from ..lie import cayley, hat
 from ..newton import newton_small
 from ..scene import RodState
 from ..stability import explicit_stability_limit
@@ -34,10 +34,21 @@ def _cayley_residual(f, args):
     return 2.0 / (1.0 + jnp.dot(f, f)) * (Jf + jnp.cross(f, Jf)) - a
 
 
+def _cayley_jacobian(f, args):
+    """``∂r/∂f = s (diag J + hat(f) diag J − hat(J f)) − s² g fᵀ`` with ``s = 2/(1+|f|²)``,
+    ``g = J f + f × J f`` (closed form: one fused kernel per Newton iteration)."""
+    _, J = args
+    s = 2.0 / (1.0 + jnp.dot(f, f))
+    Jf = J * f
+    g = Jf + jnp.cross(f, Jf)
+    return s * (jnp.diag(J) + hat(f) * J[None, :] - hat(Jf)) - s * s * jnp.outer(g, f)
+
+
 def solve_cayley(a, J, rtol=None, max_iter=20):
     """Cayley vector ``f`` with ``2/(1+|f|²)(J f + f × J f) = a`` for one node (diagonal ``J``).
     Returns ``(f, iterations, relative_residual)``."""
-    return newton_small(_cayley_residual, a / (2 * J), (a, J), rtol=rtol, max_iter=max_iter)
+    return newton_small(_cayley_residual, a / (2 * J), (a, J), rtol=rtol, max_iter=max_iter,
+                        jacobian=_cayley_jacobian)
 
 
 class ExplicitLGVI(AbstractIntegrator):

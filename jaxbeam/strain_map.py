@@ -1,0 +1,115 @@
+"""The discrete strain map, its linearisation and its transpose, in closed form.
+
+The strains of element ``j`` (see :func:`jaxbeam.rod.element_strains`) are ``κ = θ/h`` with
+``θ = log λ``, ``λ = R_aᵀR_b``, and ``ε = R_mᵀ d`` with ``d = (φ_b − φ_a)/h`` and the geodesic
+midpoint ``R_m = R_a E``, ``E = exp(θ/2)`` (``a = j``, ``b = j+1``). Perturbing the nodes by
+``δφ`` and on the right by ``R exp(hat(α))`` (node a), ``R exp(hat(β))`` (node b):
+
+    λ → λ exp(hat(w)),     w = β − λᵀα,
+    δκ = J_r⁻¹(θ) w / h,
+    R_m → R_m exp(hat(γ)),  γ = Eᵀα + ½ J_r(θ/2) J_r⁻¹(θ) w,
+    δε = ε × γ + R_mᵀ(δφ_b − δφ_a)/h,
+
+with the right Jacobian ``J_r`` of exp (:func:`jaxbeam.lie.dexp_r`). The transpose maps section
+stresses ``(ν, μ)`` per element (the cotangents of ``(ε, κ)``) to right-trivialised nodal
+generalised forces:
+
+    g_φb = −g_φa = R_m ν / h,
+    c = J_r⁻¹(θ)ᵀ [μ/h + ½ J_r(θ/2)ᵀ (ν × ε)],    g_β = c,    g_α = E (ν × ε) − λ c.
+
+With ``ν = h C(ε − ε₀)``, ``μ = h K(κ − κ₀)`` this is the gradient of the elastic energy, i.e.
+minus the internal forces. Writing it out (instead of differentiating the energy by automatic
+differentiation) makes the forces a first-order expression: their linearisation — which every
+gradient through a rollout and every Newton Jacobian needs — is then first-order automatic
+differentiation of a short formula rather than a second derivative of the energy, with far
+fewer intermediate values for reverse mode to store. Every 3×3 Jacobian is applied to vectors
+(``v ± b x×v + c x×(x×v)``), never formed.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .lie import _coeffs, _inv_coeff, exp_so3, log_so3
+
+__all__ = ["StrainGeometry", "strain_geometry", "strain_pushforward", "strain_pullback"]
+
+_vexp = jax.vmap(exp_so3)
+_vlog = jax.vmap(log_so3)
+
+
+class StrainGeometry(eqx.Module):
+    """Per-element quantities of the strain map at a configuration (each leading axis N):
+    ``lam`` (λ), ``theta`` (θ = log λ), ``E`` (exp(θ/2)), ``Rm`` (R_m), ``eps`` (ε), ``kappa``
+    (κ), ``h`` (element lengths)."""
+
+    lam: jax.Array
+    theta: jax.Array
+    E: jax.Array
+    Rm: jax.Array
+    eps: jax.Array
+    kappa: jax.Array
+    h: jax.Array
+
+
+def strain_geometry(phi, R, h) -> StrainGeometry:
+    """The strain map's per-element quantities at ``(φ, R)``; ``eps``/``kappa`` equal
+    :func:`jaxbeam.rod.element_strains`."""
+    lam = jnp.einsum("nji,njk->nik", R[:-1], R[1:])
+    theta = _vlog(lam)
+    E = _vexp(0.5 * theta)
+    Rm = R[:-1] @ E
+    d = (phi[1:] - phi[:-1]) / h[:, None]
+    eps = jnp.einsum("nji,nj->ni", Rm, d)
+    return StrainGeometry(lam, theta, E, Rm, eps, theta / h[:, None], h)
+
+
+def _t2(x):
+    return jnp.sum(x * x, -1, keepdims=True)
+
+
+def _jr(x, v, transpose=False):
+    """``J_r(x) v`` (or ``J_r(x)ᵀ v``) for rows of ``x``, ``v`` (n, 3)."""
+    _, b, c = _coeffs(_t2(x))
+    xv = jnp.cross(x, v)
+    return v + (b if transpose else -b) * xv + c * jnp.cross(x, xv)
+
+
+def _jr_inv(x, v, transpose=False):
+    """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for rows of ``x``, ``v`` (n, 3)."""
+    d = _inv_coeff(_t2(x))
+    xv = jnp.cross(x, v)
+    return v + (-0.5 if transpose else 0.5) * xv + d * jnp.cross(x, xv)
+
+
+def _to_nodes(ga, gb):
+    z = jnp.zeros_like(ga[:1])
+    return jnp.concatenate([ga, z]) + jnp.concatenate([z, gb])
+
+
+def strain_pushforward(g: StrainGeometry, dphi, dth):
+    """Strain increments ``(δε, δκ)`` (N, 3) of nodal increments ``dphi`` (spatial) and ``dth``
+    (right-trivialised rotation increments), both (N+1, 3) — the Jacobian of the strain map
+    applied to them (equal to ``jax.jvp`` of :func:`jaxbeam.rod.element_strains`)."""
+    alpha, beta = dth[:-1], dth[1:]
+    w = beta - jnp.einsum("nji,nj->ni", g.lam, alpha)
+    dtheta = _jr_inv(g.theta, w)
+    gamma = jnp.einsum("nji,nj->ni", g.E, alpha) + 0.5 * _jr(0.5 * g.theta, dtheta)
+    dd = (dphi[1:] - dphi[:-1]) / g.h[:, None]
+    de = jnp.cross(g.eps, gamma) + jnp.einsum("nji,nj->ni", g.Rm, dd)
+    return de, dtheta / g.h[:, None]
+
+
+def strain_pullback(g: StrainGeometry, nu, mu):
+    """Nodal generalised forces ``(g_φ, g_θ)`` (N+1, 3) of element stresses ``nu``, ``mu`` (N, 3),
+    the cotangents of ``(ε, κ)``: the transpose of :func:`strain_pushforward` (equal to
+    ``jax.vjp`` of :func:`jaxbeam.rod.element_strains`). ``g_φ`` is spatial, ``g_θ`` the
+    right-trivialised (body-frame) rotation component."""
+    hh = g.h[:, None]
+    u = jnp.cross(nu, g.eps)
+    c = _jr_inv(g.theta, mu / hh + 0.5 * _jr(0.5 * g.theta, u, True), True)
+    ga = jnp.einsum("nij,nj->ni", g.E, u) - jnp.einsum("nij,nj->ni", g.lam, c)
+    f = jnp.einsum("nij,nj->ni", g.Rm, nu) / hh
+    return _to_nodes(-f, f), _to_nodes(ga, c)

@@ -1,0 +1,123 @@
+"""Closed-form derivatives against automatic differentiation of what they are derived from: the
+strain map's linearisation and transpose, the forces (gradients of the energies and of the
+dissipation pseudo-potentials) and the Jacobian of the explicit integrator's Cayley equation."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from helpers import DESIGN_P0, design_scene
+from jaxbeam.energy import applied_forces, dissipative_forces, potential_energy
+from jaxbeam.integrators._common import kv_force, strain_rates
+from jaxbeam.integrators.explicit import _cayley_jacobian, _cayley_residual
+from jaxbeam.lie import exp_so3, log_so3
+from jaxbeam.rod import element_strains
+from jaxbeam.strain_map import strain_geometry, strain_pullback, strain_pushforward
+
+_vexp = jax.vmap(exp_so3)
+
+
+def _perturbed_grad(fn, phi, R):
+    """Automatic gradient of ``fn(φ, R)`` w.r.t. ``φ`` and right rotation increments at zero."""
+    return jax.grad(lambda p, th: fn(p, R @ _vexp(th)), argnums=(0, 1))(phi, jnp.zeros_like(phi))
+
+
+def _config(key, n, scale):
+    """A bent, twisted, stretched configuration: nodal rotations whose neighbours differ by up to
+    ``scale`` rad (0: all equal — the straight rod, where every series branch is taken)."""
+    k1, k2 = jax.random.split(key)
+    steps = jax.random.normal(k1, (n + 1, 3)) * scale / np.sqrt(3)
+    R = [jnp.eye(3)]
+    for s in steps[1:]:
+        R.append(R[-1] @ exp_so3(s))
+    R = jnp.stack(R)
+    phi = jnp.cumsum(0.01 * (jnp.array([1.0, 0.0, 0.0]) + 0.2 * jax.random.normal(k2, (n + 1, 3))), 0)
+    return phi, R
+
+
+# element rotations: none, tiny (series branch), moderate, and close to a half turn (0.95π)
+SCALES = [0.0, 1e-9, 0.7, 0.95 * np.pi]
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_pushforward_and_pullback_equal_automatic_derivatives(scale):
+    n = 6
+    phi, R = _config(jax.random.PRNGKey(1), n, scale)
+    if scale == SCALES[-1]:  # set the half-turn element explicitly
+        R = R.at[3].set(R[2] @ exp_so3(jnp.array([0.0, 0.95 * np.pi, 0.0])))
+        R = R.at[4:].set(R[3] @ R[2].T @ R[4:])
+    th = jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R[:-1], R[1:]))
+    assert float(jnp.max(jnp.linalg.norm(th, axis=-1))) <= np.pi
+    h = jnp.linspace(0.008, 0.012, n)
+    k = jax.random.split(jax.random.PRNGKey(2), 4)
+    dphi, dth = jax.random.normal(k[0], (n + 1, 3)), jax.random.normal(k[1], (n + 1, 3))
+    nu, mu = jax.random.normal(k[2], (n, 3)), jax.random.normal(k[3], (n, 3))
+    fn = lambda p, t: element_strains(p, R @ _vexp(t), h)
+    (e, kap), (de, dk) = jax.jvp(fn, (phi, jnp.zeros_like(phi)), (dphi, dth))
+    gp, gt = jax.vjp(fn, phi, jnp.zeros_like(phi))[1]((nu, mu))
+    g = strain_geometry(phi, R, h)
+    np.testing.assert_allclose(g.eps, e, atol=1e-13)
+    np.testing.assert_allclose(g.kappa, kap, atol=1e-10)
+    for a, b in zip(strain_pushforward(g, dphi, dth) + strain_pullback(g, nu, mu), (de, dk, gp, gt)):
+        np.testing.assert_allclose(a, b, atol=1e-10 * float(jnp.max(jnp.abs(b))))
+
+
+def test_closed_form_forces_equal_energy_gradients():
+    """Every force term (elastic with rest curvature, gravity, the field and field-gradient terms
+    of a moving dipole plus uniform fields, Kelvin–Voigt damping and drag) against the automatic
+    gradient of its energy or pseudo-potential."""
+    t1 = 0.01
+    scene = design_scene(DESIGN_P0, t1)
+    n = scene.rod.n_elements
+    phi, R = _config(jax.random.PRNGKey(3), n, 0.4)
+    phi_p, R_p = _config(jax.random.PRNGKey(4), n, 0.35)
+    phi_p = phi + 1e-3 * (phi_p - phi)
+    R_p = R @ _vexp(1e-2 * jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R, R_p)))
+    t, dt = jnp.asarray(0.4 * t1), jnp.asarray(1e-3)
+
+    f, tau = applied_forces(scene, phi, R, t)
+    gp, gt = _perturbed_grad(lambda p, r: potential_energy(scene, p, r, t), phi, R)
+    w = scene.rod.node_weights()
+    for load in scene.loads:  # loads are not potential forces: add them to the reference
+        fl, tl = load.nodal(phi, R, t, w)
+        gp, gt = gp - fl, gt - tl
+    np.testing.assert_allclose(f, -gp, atol=1e-12 * float(jnp.max(jnp.abs(gp))))
+    np.testing.assert_allclose(tau, -gt, atol=1e-12 * float(jnp.max(jnp.abs(gt))))
+
+    rod = scene.rod
+    eps_p, kap_p = element_strains(phi_p, R_p, rod.h)
+    F, G = scene.damping.F, scene.damping.G
+    w = rod.node_weights()
+    c, cr = scene.drag.c * w, scene.drag.c_rot * w
+
+    def pseudo(p, r):
+        eps, kap = element_strains(p, r, rod.h)
+        de, dk = eps - eps_p, kap - kap_p
+        D = jnp.sum(rod.h * (jnp.sum(F * de * de, -1) + jnp.sum(G * dk * dk, -1)))
+        dth = jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_p, r))
+        D = D + jnp.sum(c * jnp.sum((p - phi_p) ** 2, -1)) + jnp.sum(cr * jnp.sum(dth * dth, -1))
+        return 0.5 * D / dt
+
+    gp, gt = _perturbed_grad(pseudo, phi, R)
+    fd, taud = dissipative_forces(scene, phi, R, phi_p, R_p, dt)
+    np.testing.assert_allclose(fd, -gp, atol=1e-12 * float(jnp.max(jnp.abs(gp))))
+    np.testing.assert_allclose(taud, -gt, atol=1e-12 * float(jnp.max(jnp.abs(gt))))
+
+    # the implicit integrators' Kelvin–Voigt force of the exact strain rates
+    v, om = 1e-2 * jax.random.normal(jax.random.PRNGKey(5), (2, n + 1, 3))
+    de, dk = strain_rates(rod, phi, R, v, om)
+    fn = lambda p, th: element_strains(p, R @ _vexp(th), rod.h)
+    _, (de2, dk2) = jax.jvp(fn, (phi, jnp.zeros_like(phi)), (v, om))
+    np.testing.assert_allclose(de, de2, atol=1e-12 * float(jnp.max(jnp.abs(de2))))
+    np.testing.assert_allclose(dk, dk2, atol=1e-12 * float(jnp.max(jnp.abs(dk2))))
+    fk, tk = kv_force(scene, phi, R, de, dk)
+    gp, gt = jax.vjp(fn, phi, jnp.zeros_like(phi))[1]((rod.h[:, None] * F * de, rod.h[:, None] * G * dk))
+    np.testing.assert_allclose(fk, -gp, atol=1e-12 * float(jnp.max(jnp.abs(gp))))
+    np.testing.assert_allclose(tk, -gt, atol=1e-12 * float(jnp.max(jnp.abs(gt))))
+
+
+def test_cayley_jacobian_equals_automatic_jacobian():
+    a, J = jnp.array([0.1, 0.2, -0.3]), jnp.array([2.0, 1.0, 1.5])
+    for f in (jnp.zeros(3), jnp.array([1e-9, 0.0, 2e-9]), jnp.array([0.3, -0.2, 0.5]), jnp.array([4.0, 1.0, -3.0])):
+        np.testing.assert_allclose(_cayley_jacobian(f, (a, J)), jax.jacfwd(_cayley_residual)(f, (a, J)), atol=1e-14)
