@@ -7,7 +7,7 @@ For each element count: the explicit rollout (forward and loss-and-gradient with
 in ``benchmarks/gradients.py``, P3 with a piecewise-linear field) and a generalized-α rollout
 (whose Newton Jacobian is the linearisation of the forces), each compiled for both force
 implementations; timings are the best of ``--repeat`` interleaved runs. Records (n_elements, case,
-closed_s, autodiff_s, speedup, max_diff) go to ``benchmarks/results/closed_form_forces.json``;
+closed_s, autodiff_s, speedup, max_diff, compile_closed_s, compile_autodiff_s) go to ``benchmarks/results/closed_form_forces.json``;
 ``max_diff`` is the largest difference of the results (tip position, or loss and gradient),
 relative to their size, which must be round-off."""
 
@@ -111,10 +111,12 @@ def main():
     for n in ns:
         B, fns = cases(n)
         for name, fn in fns.items():
-            compiled, outs = {}, {}
+            compiled, outs, comp = {}, {}, {}
             for kind in ("closed", "autodiff"):
                 use(kind)
+                t0 = time.perf_counter()
                 compiled[kind] = jax.jit(fn).lower(B).compile()
+                comp[kind] = time.perf_counter() - t0
                 outs[kind] = jax.block_until_ready(compiled[kind](B))
             use("closed")
             best = {k: np.inf for k in compiled}
@@ -126,10 +128,11 @@ def main():
             x, y = jax.tree.leaves(outs["closed"]), jax.tree.leaves(outs["autodiff"])
             diff = max(float(jnp.max(jnp.abs(u - v)) / jnp.maximum(jnp.max(jnp.abs(v)), 1e-300)) for u, v in zip(x, y))
             rec = dict(n_elements=n, case=name, closed_s=best["closed"], autodiff_s=best["autodiff"],
-                       speedup=best["autodiff"] / best["closed"], max_diff=diff)
+                       speedup=best["autodiff"] / best["closed"], max_diff=diff,
+                       compile_closed_s=comp["closed"], compile_autodiff_s=comp["autodiff"])
             records.append(rec)
             print(f"N {n:4d} {name:17s} closed {rec['closed_s']:.4f} s  autodiff {rec['autodiff_s']:.4f} s  "
-                  f"speed-up {rec['speedup']:.2f}  max rel diff {diff:.1e}")
+                  f"speed-up {rec['speedup']:.2f}  max rel diff {diff:.1e}  compile {comp['closed']:.1f} / {comp['autodiff']:.1f} s")
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(records, indent=1))
     print(f"wrote {a.json}")

@@ -2,6 +2,9 @@
 strain map's linearisation and transpose, the forces (gradients of the energies and of the
 dissipation pseudo-potentials) and the Jacobian of the explicit integrator's Cayley equation."""
 
+from functools import partial
+
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -23,17 +26,25 @@ def _perturbed_grad(fn, phi, R):
     return jax.grad(lambda p, th: fn(p, R @ _vexp(th)), argnums=(0, 1))(phi, jnp.zeros_like(phi))
 
 
+@partial(jax.jit, static_argnums=1)
 def _config(key, n, scale):
     """A bent, twisted, stretched configuration: nodal rotations whose neighbours differ by up to
     ``scale`` rad (0: all equal — the straight rod, where every series branch is taken)."""
     k1, k2 = jax.random.split(key)
     steps = jax.random.normal(k1, (n + 1, 3)) * scale / np.sqrt(3)
-    R = [jnp.eye(3)]
-    for s in steps[1:]:
-        R.append(R[-1] @ exp_so3(s))
-    R = jnp.stack(R)
+    R = jax.lax.scan(lambda r, s: (r @ exp_so3(s), r @ exp_so3(s)), jnp.eye(3), steps[1:])[1]
+    R = jnp.concatenate([jnp.eye(3)[None], R])
     phi = jnp.cumsum(0.01 * (jnp.array([1.0, 0.0, 0.0]) + 0.2 * jax.random.normal(k2, (n + 1, 3))), 0)
     return phi, R
+
+
+@jax.jit
+def _strain_derivatives(phi, R, h, dphi, dth, nu, mu):
+    fn = lambda p, t: element_strains(p, R @ _vexp(t), h)
+    (e, kap), (de, dk) = jax.jvp(fn, (phi, jnp.zeros_like(phi)), (dphi, dth))
+    gp, gt = jax.vjp(fn, phi, jnp.zeros_like(phi))[1]((nu, mu))
+    g = strain_geometry(phi, R, h)
+    return (e, kap, de, dk, gp, gt), (g, strain_pushforward(g, dphi, dth) + strain_pullback(g, nu, mu))
 
 
 # element rotations: none, tiny (series branch), moderate, and close to a half turn (0.95π)
@@ -53,42 +64,28 @@ def test_pushforward_and_pullback_equal_automatic_derivatives(scale):
     k = jax.random.split(jax.random.PRNGKey(2), 4)
     dphi, dth = jax.random.normal(k[0], (n + 1, 3)), jax.random.normal(k[1], (n + 1, 3))
     nu, mu = jax.random.normal(k[2], (n, 3)), jax.random.normal(k[3], (n, 3))
-    fn = lambda p, t: element_strains(p, R @ _vexp(t), h)
-    (e, kap), (de, dk) = jax.jvp(fn, (phi, jnp.zeros_like(phi)), (dphi, dth))
-    gp, gt = jax.vjp(fn, phi, jnp.zeros_like(phi))[1]((nu, mu))
-    g = strain_geometry(phi, R, h)
+    (e, kap, de, dk, gp, gt), (g, closed) = _strain_derivatives(phi, R, h, dphi, dth, nu, mu)
     np.testing.assert_allclose(g.eps, e, atol=1e-13)
     np.testing.assert_allclose(g.kappa, kap, atol=1e-10)
-    for a, b in zip(strain_pushforward(g, dphi, dth) + strain_pullback(g, nu, mu), (de, dk, gp, gt)):
+    for a, b in zip(closed, (de, dk, gp, gt)):
         np.testing.assert_allclose(a, b, atol=1e-10 * float(jnp.max(jnp.abs(b))))
 
 
-def test_closed_form_forces_equal_energy_gradients():
-    """Every force term (elastic with rest curvature, gravity, the field and field-gradient terms
-    of a moving dipole plus uniform fields, Kelvin–Voigt damping and drag) against the automatic
-    gradient of its energy or pseudo-potential."""
-    t1 = 0.01
-    scene = design_scene(DESIGN_P0, t1)
-    n = scene.rod.n_elements
-    phi, R = _config(jax.random.PRNGKey(3), n, 0.4)
-    phi_p, R_p = _config(jax.random.PRNGKey(4), n, 0.35)
-    phi_p = phi + 1e-3 * (phi_p - phi)
-    R_p = R @ _vexp(1e-2 * jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R, R_p)))
-    t, dt = jnp.asarray(0.4 * t1), jnp.asarray(1e-3)
-
+@eqx.filter_jit
+def _force_pairs(scene, phi, R, phi_p, R_p, t, dt, v, om):
+    """(closed form, autodiff reference) pairs of every force and strain-rate term."""
+    pairs = []
     f, tau = applied_forces(scene, phi, R, t)
     gp, gt = _perturbed_grad(lambda p, r: potential_energy(scene, p, r, t), phi, R)
     w = scene.rod.node_weights()
     for load in scene.loads:  # loads are not potential forces: add them to the reference
         fl, tl = load.nodal(phi, R, t, w)
         gp, gt = gp - fl, gt - tl
-    np.testing.assert_allclose(f, -gp, atol=1e-12 * float(jnp.max(jnp.abs(gp))))
-    np.testing.assert_allclose(tau, -gt, atol=1e-12 * float(jnp.max(jnp.abs(gt))))
+    pairs += [(f, -gp), (tau, -gt)]
 
     rod = scene.rod
     eps_p, kap_p = element_strains(phi_p, R_p, rod.h)
     F, G = scene.damping.F, scene.damping.G
-    w = rod.node_weights()
     c, cr = scene.drag.c * w, scene.drag.c_rot * w
 
     def pseudo(p, r):
@@ -101,20 +98,33 @@ def test_closed_form_forces_equal_energy_gradients():
 
     gp, gt = _perturbed_grad(pseudo, phi, R)
     fd, taud = dissipative_forces(scene, phi, R, phi_p, R_p, dt)
-    np.testing.assert_allclose(fd, -gp, atol=1e-12 * float(jnp.max(jnp.abs(gp))))
-    np.testing.assert_allclose(taud, -gt, atol=1e-12 * float(jnp.max(jnp.abs(gt))))
+    pairs += [(fd, -gp), (taud, -gt)]
 
     # the implicit integrators' Kelvin–Voigt force of the exact strain rates
-    v, om = 1e-2 * jax.random.normal(jax.random.PRNGKey(5), (2, n + 1, 3))
     de, dk = strain_rates(rod, phi, R, v, om)
     fn = lambda p, th: element_strains(p, R @ _vexp(th), rod.h)
     _, (de2, dk2) = jax.jvp(fn, (phi, jnp.zeros_like(phi)), (v, om))
-    np.testing.assert_allclose(de, de2, atol=1e-12 * float(jnp.max(jnp.abs(de2))))
-    np.testing.assert_allclose(dk, dk2, atol=1e-12 * float(jnp.max(jnp.abs(dk2))))
     fk, tk = kv_force(scene, phi, R, de, dk)
     gp, gt = jax.vjp(fn, phi, jnp.zeros_like(phi))[1]((rod.h[:, None] * F * de, rod.h[:, None] * G * dk))
-    np.testing.assert_allclose(fk, -gp, atol=1e-12 * float(jnp.max(jnp.abs(gp))))
-    np.testing.assert_allclose(tk, -gt, atol=1e-12 * float(jnp.max(jnp.abs(gt))))
+    return pairs + [(de, de2), (dk, dk2), (fk, -gp), (tk, -gt)]
+
+
+def test_closed_form_forces_equal_energy_gradients():
+    """Every force term (elastic with rest curvature, gravity, the field and field-gradient terms
+    of a moving dipole plus uniform fields, Kelvin–Voigt damping and drag) against the automatic
+    gradient of its energy or pseudo-potential, and the strain rates against the strains' jvp."""
+    t1 = 0.01
+    scene = design_scene(DESIGN_P0, t1)
+    n = scene.rod.n_elements
+    phi, R = _config(jax.random.PRNGKey(3), n, 0.4)
+    phi_p, R_p = _config(jax.random.PRNGKey(4), n, 0.35)
+    phi_p = phi + 1e-3 * (phi_p - phi)
+    R_p = R @ _vexp(1e-2 * jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R, R_p)))
+    v, om = 1e-2 * jax.random.normal(jax.random.PRNGKey(5), (2, n + 1, 3))
+    pairs = _force_pairs(scene, phi, R, phi_p, R_p, jnp.asarray(0.4 * t1), jnp.asarray(1e-3), v, om)
+    for closed, ref in pairs:
+        assert float(jnp.max(jnp.abs(ref))) > 0
+        np.testing.assert_allclose(closed, ref, atol=1e-12 * float(jnp.max(jnp.abs(ref))))
 
 
 def test_cayley_jacobian_equals_automatic_jacobian():
