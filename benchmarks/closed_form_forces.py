@@ -60,9 +60,10 @@ def ad_dissipative_forces(scene, phi, R, phi_prev, R_prev, dt):
             D = D + 0.5 * jnp.sum(rod.h * (jnp.sum(scene.damping.F * de * de, -1) + jnp.sum(scene.damping.G * dk * dk, -1))) / dt
         if scene.drag is not None:
             w = rod.node_weights()
-            dth = jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_prev, r))
-            c, cr = scene.drag.c * w, scene.drag.c_rot * w
-            D = D + 0.5 * (jnp.sum(c * jnp.sum((p - phi_prev) ** 2, -1)) + jnp.sum(cr * jnp.sum(dth * dth, -1))) / dt
+            D = D + 0.5 * jnp.sum(scene.drag.c * w * jnp.sum((p - phi_prev) ** 2, -1)) / dt
+            if not E._static_zero(scene.drag.c_rot):  # skipped by both implementations
+                dth = jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_prev, r))
+                D = D + 0.5 * jnp.sum(scene.drag.c_rot * w * jnp.sum(dth * dth, -1)) / dt
         return D
 
     g_phi, g_th = _perturbed(pseudo, phi, R)

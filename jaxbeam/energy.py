@@ -136,11 +136,18 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt):
         f, tau = f - gp, tau - gt
     if scene.drag is not None:
         w = rod.node_weights()
-        c = (jnp.broadcast_to(scene.drag.c, w.shape) * w)[:, None] / dt
-        cr = (jnp.broadcast_to(scene.drag.c_rot, w.shape) * w)[:, None] / dt
-        dth = jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_prev, R))
-        f, tau = f - c * (phi - phi_prev), tau - cr * dth
+        if not _static_zero(scene.drag.c):
+            f = f - (jnp.broadcast_to(scene.drag.c, w.shape) * w)[:, None] / dt * (phi - phi_prev)
+        if not _static_zero(scene.drag.c_rot):  # (a Python 0: no rotational drag, nothing traced)
+            cr = (jnp.broadcast_to(scene.drag.c_rot, w.shape) * w)[:, None] / dt
+            tau = tau - cr * jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_prev, R))
     return f, tau
+
+
+def _static_zero(x):
+    """True for a coefficient given as the Python number 0 (an array, even of zeros, may be a
+    design variable and is kept)."""
+    return isinstance(x, (int, float)) and x == 0
 
 
 def internal_forces(rod: Rod, phi, R):
