@@ -21,7 +21,7 @@ With ``ν = h C(ε − ε₀)``, ``μ = h K(κ − κ₀)`` this is the gradient
 minus the internal forces. Writing it out (instead of differentiating the energy by automatic
 differentiation) makes the forces a first-order expression: their linearisation — which every
 gradient through a rollout and every Newton Jacobian needs — is then first-order automatic
-differentiation of a short formula rather than a second derivative of the energy, with far
+differentiation of a short formula rather than a second derivative of the energy, with
 fewer intermediate values for reverse mode to store. Every 3×3 Jacobian is applied to vectors
 (``v ± b x×v + c x×(x×v)``), never formed.
 """
