@@ -38,12 +38,8 @@ def _perturbed(fn, phi, R):
 
 def ad_applied_forces(scene, phi, R, t):
     g_phi, g_th = _perturbed(lambda p, r: E.potential_energy(scene, p, r, t), phi, R)
-    f, tau = -g_phi, -g_th
-    w = scene.rod.node_weights()
-    for load in scene.loads:
-        fl, tl = load.nodal(phi, R, t, w)
-        f, tau = f + fl, tau + tl
-    return f, tau
+    fl, tl = E.load_forces(scene, phi, R, t)
+    return fl - g_phi, tl - g_th
 
 
 def ad_dissipative_forces(scene, phi, R, phi_prev, R_prev, dt):

@@ -30,6 +30,7 @@ from .energy import (
     elastic_forces as elastic_forces,
     internal_forces as internal_forces,
     kinetic_energy as kinetic_energy,
+    load_forces as load_forces,
     magnetic_forces as magnetic_forces,
     potential_energy as potential_energy,
 )

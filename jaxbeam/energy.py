@@ -30,6 +30,7 @@ __all__ = [
     "potential_energy",
     "kinetic_energy",
     "applied_forces",
+    "load_forces",
     "elastic_forces",
     "magnetic_forces",
     "internal_forces",
@@ -110,6 +111,14 @@ def applied_forces(scene, phi, R, t):
     if scene.field is not None:
         fm, tm = magnetic_forces(scene.rod, scene.field, phi, R, t)
         f, tau = f + fm, tau + tm
+    fl, tl = load_forces(scene, phi, R, t)
+    return f + fl, tau + tl
+
+
+def load_forces(scene, phi, R, t):
+    """Sum of the external loads' nodal forces and body torques (N+1, 3) at ``(φ, R)``, time
+    ``t`` (zeros when the scene has none)."""
+    f, tau = jnp.zeros_like(phi), jnp.zeros_like(phi)
     w = scene.rod.node_weights()
     for load in scene.loads:
         fl, tl = load.nodal(phi, R, t, w)

@@ -24,7 +24,7 @@ import numpy as np
 
 from ._checks import concrete
 from .boundary import DistributedForce, DistributedTorque, EndForce, EndMoment
-from .energy import dissipative_forces, gravity_energy, magnetic_energy
+from .energy import dissipative_forces, gravity_energy, load_forces, magnetic_energy
 from .integrators.base import AbstractIntegrator, StepStats
 from .scene import RodState, Scene
 
@@ -97,11 +97,8 @@ def planar_forces(scene, xz, theta, t):
     gx, gt = jax.grad(_planar_potential, argnums=(1, 2))(scene, xz, theta, t)
     f, tau = -gx, -gt
     if scene.loads:
-        phi, R = embed_planar(xz, theta)
-        w = scene.rod.node_weights()
-        for load in scene.loads:
-            fl, tl = load.nodal(phi, R, t, w)
-            f, tau = f + fl[:, (0, 2)], tau + tl[:, 1]
+        fl, tl = load_forces(scene, *embed_planar(xz, theta), t)
+        f, tau = f + fl[:, (0, 2)], tau + tl[:, 1]
     return f, tau
 
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from helpers import DESIGN_P0, design_scene
-from jaxbeam.energy import applied_forces, dissipative_forces, potential_energy
-from jaxbeam.integrators._common import kv_force, strain_rates
+from jaxbeam.energy import applied_forces, dissipative_forces, load_forces, potential_energy
+from jaxbeam.integrators._common import kv_force
 from jaxbeam.integrators.explicit import _cayley_jacobian, _cayley_residual
 from jaxbeam.lie import exp_so3, log_so3
 from jaxbeam.rod import element_strains
@@ -77,13 +77,11 @@ def _force_pairs(scene, phi, R, phi_p, R_p, t, dt, v, om):
     pairs = []
     f, tau = applied_forces(scene, phi, R, t)
     gp, gt = _perturbed_grad(lambda p, r: potential_energy(scene, p, r, t), phi, R)
-    w = scene.rod.node_weights()
-    for load in scene.loads:  # loads are not potential forces: add them to the reference
-        fl, tl = load.nodal(phi, R, t, w)
-        gp, gt = gp - fl, gt - tl
-    pairs += [(f, -gp), (tau, -gt)]
+    fl, tl = load_forces(scene, phi, R, t)  # loads are not potential forces: add them to the reference
+    pairs += [(f, fl - gp), (tau, tl - gt)]
 
     rod = scene.rod
+    w = rod.node_weights()
     eps_p, kap_p = element_strains(phi_p, R_p, rod.h)
     F, G = scene.damping.F, scene.damping.G
     c, cr = scene.drag.c * w, scene.drag.c_rot * w
@@ -101,10 +99,11 @@ def _force_pairs(scene, phi, R, phi_p, R_p, t, dt, v, om):
     pairs += [(fd, -gp), (taud, -gt)]
 
     # the implicit integrators' Kelvin–Voigt force of the exact strain rates
-    de, dk = strain_rates(rod, phi, R, v, om)
+    g = strain_geometry(phi, R, rod.h)
+    de, dk = strain_pushforward(g, v, om)
     fn = lambda p, th: element_strains(p, R @ _vexp(th), rod.h)
     _, (de2, dk2) = jax.jvp(fn, (phi, jnp.zeros_like(phi)), (v, om))
-    fk, tk = kv_force(scene, phi, R, de, dk)
+    fk, tk = kv_force(scene, g, de, dk)
     gp, gt = jax.vjp(fn, phi, jnp.zeros_like(phi))[1]((rod.h[:, None] * F * de, rod.h[:, None] * G * dk))
     return pairs + [(de, de2), (dk, dk2), (fk, -gp), (tk, -gt)]
 

@@ -42,20 +42,14 @@ def prescribe_increment(scene, state, guess, t1, reference):
     return jnp.concatenate([jnp.where(pf, guess[:, :3], dphi), jnp.where(rf, guess[:, 3:], dth)], -1)
 
 
-def strain_rates(rod, phi, R, v, omega):
-    """Exact strain rates ``(ε̇, κ̇)`` of the discrete strains along the velocity ``(v, ω_body)``."""
-    return strain_pushforward(strain_geometry(phi, R, rod.h), v, omega)
-
-
-def kv_force(scene, phi, R, eps_dot, kap_dot):
-    """Kelvin–Voigt force (spatial f, body τ) at ``(φ, R)`` for given strain rates:
+def kv_force(scene, geometry, eps_dot, kap_dot):
+    """Kelvin–Voigt force (spatial f, body τ) at the configuration of ``geometry``
+    (:func:`jaxbeam.strain_map.strain_geometry`) for given strain rates:
     ``−Σ h (F ε̇·∂ε/∂q + G κ̇·∂κ/∂q)`` (right-trivialised), i.e. the strain-map transpose applied to
     the viscous stresses (closed form, differentiable in the rates, so Newton Jacobians and
     implicit-function derivatives see the velocity dependence)."""
-    rod = scene.rod
-    hh = rod.h[:, None]
-    gp, gt = strain_pullback(strain_geometry(phi, R, rod.h), hh * scene.damping.F * eps_dot,
-                             hh * scene.damping.G * kap_dot)
+    hh = geometry.h[:, None]
+    gp, gt = strain_pullback(geometry, hh * scene.damping.F * eps_dot, hh * scene.damping.G * kap_dot)
     return -gp, -gt
 
 
@@ -71,9 +65,9 @@ def rayleigh_forces(scene, phi, R, v, omega):
     ``(φ, R, v, ω)``, evaluated from the instantaneous velocities."""
     f = jnp.zeros_like(phi)
     tau = jnp.zeros_like(phi)
-    if scene.damping is not None:
-        de, dk = strain_rates(scene.rod, phi, R, v, omega)
-        fk, tk = kv_force(scene, phi, R, de, dk)
+    if scene.damping is not None:  # exact strain rates along (v, ω_body), one strain geometry
+        g = strain_geometry(phi, R, scene.rod.h)
+        fk, tk = kv_force(scene, g, *strain_pushforward(g, v, omega))
         f, tau = f + fk, tau + tk
     if scene.drag is not None:
         fd, td = drag_force(scene, v, omega)

@@ -27,10 +27,11 @@ import jax
 import jax.numpy as jnp
 
 from .. import constraints as K
-from ..energy import potential_energy
+from ..energy import load_forces, potential_energy
 from ..newton import newton_block
 from ..rod import element_strains
 from ..scene import RodState
+from ..strain_map import strain_geometry
 from . import _common as C
 from .base import AbstractIntegrator, StepStats
 
@@ -71,16 +72,11 @@ def _nonconservative(scene, phi0, R0, phi1, R1, t_mid, h):
         return None
     rod = scene.rod
     dth, phim, Rm = _mid(phi0, R0, phi1, R1)
-    f = jnp.zeros_like(phi0)
-    tau = jnp.zeros_like(phi0)
-    w = rod.node_weights()
-    for load in scene.loads:
-        fl, tl = load.nodal(phim, Rm, t_mid, w)
-        f, tau = f + fl, tau + tl
+    f, tau = load_forces(scene, phim, Rm, t_mid)
     if scene.damping is not None:
         e0, k0 = element_strains(phi0, R0, rod.h)
         e1, k1 = element_strains(phi1, R1, rod.h)
-        fk, tk = C.kv_force(scene, phim, Rm, (e1 - e0) / h, (k1 - k0) / h)
+        fk, tk = C.kv_force(scene, strain_geometry(phim, Rm, rod.h), (e1 - e0) / h, (k1 - k0) / h)
         f, tau = f + fk, tau + tk
     if scene.drag is not None:
         fd, td = C.drag_force(scene, (phi1 - phi0) / h, dth / h)
