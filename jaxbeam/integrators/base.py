@@ -14,6 +14,7 @@ An integrator is an immutable ``eqx.Module`` holding its settings (``dt`` and so
 from __future__ import annotations
 
 import abc
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -40,6 +41,9 @@ class AbstractIntegrator(eqx.Module):
     """Base class of all integrators (see the module docstring for the protocol)."""
 
     dt: eqx.AbstractVar[float]
+    #: Rematerialise every step in reverse mode (with ``simulate(checkpoint=True)``): worthwhile
+    #: for steps that are cheap to recompute (the explicit step), not for Newton solves.
+    remat_steps: ClassVar[bool] = False
 
     def check(self, scene, state) -> None:
         """Host-side validation before a rollout; raises ``ValueError`` naming the problem."""

@@ -15,6 +15,8 @@ Symplectic and momentum preserving, second order; conditionally stable (see
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
 
@@ -64,6 +66,7 @@ class ExplicitLGVI(AbstractIntegrator):
     max_iter: int = 20
     check_stability: bool = True
     newton_tol: float | None = None
+    remat_steps: ClassVar[bool] = True  # stores 4–5× less in reverse mode, as fast (benchmarks/gradients.py)
 
     def check(self, scene, state):
         if not self.dt > 0:
