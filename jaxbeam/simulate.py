@@ -3,7 +3,8 @@
 The whole rollout is one ``lax.scan`` (compiled once per scene structure and step count); save
 times are step multiples, states are stored only at chunk ends, and with ``checkpoint=True`` each
 chunk's steps are rematerialised in reverse mode in √-sized blocks, so gradient memory grows like
-√T rather than T. A non-finite state or an unconverged solve is recorded with its step; by default
+√T rather than T (integrators whose steps are cheap to recompute, the explicit one, have each step
+rematerialised inside its block as well: only step inputs are stored). A non-finite state or an unconverged solve is recorded with its step; by default
 :func:`simulate` then raises :class:`SimulationError` naming the step, the time and a remedy.
 """
 
