@@ -4,8 +4,9 @@ The whole rollout is one ``lax.scan`` (compiled once per scene structure and ste
 times are step multiples, states are stored only at chunk ends, and with ``checkpoint=True`` each
 chunk's steps are rematerialised in reverse mode in √-sized blocks, so gradient memory grows like
 √T rather than T (integrators whose steps are cheap to recompute, the explicit one, have each step
-rematerialised inside its block as well: only step inputs are stored). A non-finite state or an unconverged solve is recorded with its step; by default
-:func:`simulate` then raises :class:`SimulationError` naming the step, the time and a remedy.
+rematerialised inside its block as well: only step inputs are stored). A non-finite state or an
+unconverged solve is recorded with its step; by default :func:`simulate` then raises
+:class:`SimulationError` naming the step, the time and a remedy.
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ def _scan_steps(body, carry, n, checkpoint, remat_steps=False):
 
     ``remat_steps`` (with ``checkpoint``): each step is rematerialised too, so a block's backward
     pass stores only the step inputs and recomputes each step's linearisation when it reaches it
-    (for steps that are cheap to recompute: 4–5× less memory for the explicit step, no slower)."""
+    (for steps that are cheap to recompute: 3.4–4.9× less memory for the explicit step, no slower)."""
     if n == 0:
         return carry
     if checkpoint and remat_steps:

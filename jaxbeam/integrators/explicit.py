@@ -66,7 +66,7 @@ class ExplicitLGVI(AbstractIntegrator):
     max_iter: int = 20
     check_stability: bool = True
     newton_tol: float | None = None
-    remat_steps: ClassVar[bool] = True  # stores 4–5× less in reverse mode, as fast (benchmarks/gradients.py)
+    remat_steps: ClassVar[bool] = True  # reverse mode stores 3.4–4.9× less, as fast (benchmarks/gradients.py)
 
     def check(self, scene, state):
         if not self.dt > 0:
