@@ -7,7 +7,8 @@ For each element count: the explicit rollout (forward and loss-and-gradient with
 in ``benchmarks/gradients.py``, P3 with a piecewise-linear field) and a generalized-α rollout
 (whose Newton Jacobian is the linearisation of the forces), each compiled for both force
 implementations; timings are the best of ``--repeat`` interleaved runs. Records (n_elements, case,
-closed_s, autodiff_s, speedup, max_diff, compile_closed_s, compile_autodiff_s) go to ``benchmarks/results/closed_form_forces.json``;
+closed_s, autodiff_s, speedup, max_diff, compile_closed_s, compile_autodiff_s) go to
+``benchmarks/results/closed_form_forces.json``;
 ``max_diff`` is the largest difference of the results (tip position, or loss and gradient),
 relative to their size, which must be round-off."""
 

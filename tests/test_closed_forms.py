@@ -32,7 +32,7 @@ def _config(key, n, scale):
     ``scale`` rad (0: all equal — the straight rod, where every series branch is taken)."""
     k1, k2 = jax.random.split(key)
     steps = jax.random.normal(k1, (n + 1, 3)) * scale / np.sqrt(3)
-    R = jax.lax.scan(lambda r, s: (r @ exp_so3(s), r @ exp_so3(s)), jnp.eye(3), steps[1:])[1]
+    R = jax.lax.scan(lambda r, s: (lambda q: (q, q))(r @ exp_so3(s)), jnp.eye(3), steps[1:])[1]
     R = jnp.concatenate([jnp.eye(3)[None], R])
     phi = jnp.cumsum(0.01 * (jnp.array([1.0, 0.0, 0.0]) + 0.2 * jax.random.normal(k2, (n + 1, 3))), 0)
     return phi, R
