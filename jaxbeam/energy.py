@@ -126,10 +126,12 @@ def load_forces(scene, phi, R, t):
     return f, tau
 
 
-def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt):
+def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None):
     """Discrete Lagrange–d'Alembert dissipative forces for the step ``(φ_prev, R_prev) → (φ, R)``.
 
-    Kelvin–Voigt damping uses the strain rates ``(ε(q) − ε(q_prev))/Δt`` and ``(κ(q) − κ(q_prev))/Δt``;
+    Kelvin–Voigt damping uses the strain rates ``(ε(q) − ε(q_prev))/Δt`` and ``(κ(q) − κ(q_prev))/Δt``
+    (``prev_strains``: the strains ``(ε, κ)`` of ``q_prev`` when the caller has them, e.g. carried
+    from the previous step, so that they are not computed again);
     drag uses ``(φ − φ_prev)/Δt`` and ``log(R_prevᵀR)/Δt``. Each is minus the gradient
     (right-trivialised) of a quadratic pseudo-potential evaluated at ``q``, i.e. the force of the
     Rayleigh potential (3.3) at the step's mean rates (the rotational drag torque is
@@ -139,7 +141,7 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt):
     rod = scene.rod
     if scene.damping is not None:
         g = strain_geometry(phi, R, rod.h)
-        eps_p, kap_p = element_strains(phi_prev, R_prev, rod.h)
+        eps_p, kap_p = element_strains(phi_prev, R_prev, rod.h) if prev_strains is None else prev_strains
         hh = rod.h[:, None] / dt
         gp, gt = strain_pullback(g, hh * scene.damping.F * (g.eps - eps_p), hh * scene.damping.G * (g.kappa - kap_p))
         f, tau = f - gp, tau - gt

@@ -162,6 +162,52 @@ def test_first_frequency_timoshenko():
     assert rel < 5e-3, (2 * np.pi / period, w_ref, rel)
 
 
+def _mode1_state(rod, L, amplitude):
+    """Straight cantilever displaced into its first Euler–Bernoulli mode (tip deflection
+    ``amplitude``), sections normal to the deflected line, at rest."""
+    s = np.asarray(rod.arc_length()) / L
+    b = 1.8751040687
+    sig = (np.cosh(b) + np.cos(b)) / (np.sinh(b) + np.sin(b))
+    mode = lambda u: np.cosh(b * u) - np.cos(b * u) - sig * (np.sinh(b * u) - np.sin(b * u))
+    dmode = lambda u: b * (np.sinh(b * u) + np.sin(b * u) - sig * (np.cosh(b * u) - np.cos(b * u)))
+    A = amplitude / mode(1.0)
+    phi = np.stack([s * L, 0 * s, A * mode(s)], -1)
+    R = jax.vmap(lambda a: lie.exp_so3(jnp.array([0.0, -1.0, 0.0]) * a))(jnp.asarray(A * dmode(s) / L))
+    return jb.RodState(jnp.asarray(phi), R, jnp.zeros_like(phi), jnp.zeros_like(phi))
+
+
+def test_kelvin_voigt_modal_damping_ratio():
+    """Stiffness-proportional Kelvin–Voigt damping ``F = αC, G = αK`` gives every mode of the
+    linearised discrete rod the damping ratio ``ζ = αω/2`` exactly (the damping matrix is α times
+    the stiffness matrix): a free decay from the first mode shape must show it in the logarithmic
+    decrement of the tip, with ω the measured frequency. This checks the explicit step's
+    Kelvin–Voigt force (the strain rates of each step, its previous strains carried from the step
+    before) against a closed form."""
+    scene, c = p1(5)  # ζ = αω/2 holds on any mesh
+    rod, L = scene.rod, c["length_m"]
+    w1 = 1.8751**2 * np.sqrt(float(rod.K[0, 1]) / (float(rod.rhoA[0]) * L**4))
+    zeta = 0.005  # small: the damping of the stiff shear–rotation mode limits Δt ∝ 1/α
+    alpha = 2 * zeta / w1
+    scene = jb.Scene(rod, damping=jb.KelvinVoigt.from_ratio(rod, alpha))  # no gravity: decay about straight
+    x0 = _mode1_state(rod, L, 1e-4 * L)
+    dt = 0.9 * jb.explicit_stability_limit(scene, x0).dt_max  # the damping of the stiff modes sets it
+    every = 10
+    nsteps = every * int(np.ceil(3.2 * 2 * np.pi / w1 / (dt * every)))
+    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), x0, t1=nsteps * dt, save_every=every, checkpoint=False)
+    z, t = np.asarray(sol.tip[:, 2]), np.asarray(sol.ts)
+    i = np.where((z[1:-1] > z[:-2]) & (z[1:-1] >= z[2:]))[0] + 1  # maxima, refined by a parabola
+    a, b_, c_ = z[i - 1], z[i], z[i + 1]
+    off = 0.5 * (a - c_) / (a - 2 * b_ + c_)
+    peaks, tp = b_ - 0.25 * (a - c_) * off, t[i] + off * (t[1] - t[0])
+    assert len(peaks) >= 3, peaks
+    wd = 2 * np.pi * (len(peaks) - 1) / (tp[-1] - tp[0])
+    delta = np.log(peaks[0] / peaks[-1]) / (len(peaks) - 1)
+    zeta_meas = delta / np.sqrt(4 * np.pi**2 + delta**2)
+    wn = wd / np.sqrt(1 - zeta_meas**2)
+    np.testing.assert_allclose(zeta_meas, alpha * wn / 2, rtol=1e-3)
+    assert abs(zeta_meas - zeta) < 0.05 * zeta  # and ω is near the Euler–Bernoulli estimate
+
+
 def test_static_deflection_under_small_distributed_load():
     n = 20
     scene, c = p1(n)

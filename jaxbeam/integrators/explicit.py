@@ -8,7 +8,9 @@ parametrisation of the relative rotation ``F_k = R_kᵀR_{k+1}``, Demoures et al
 
 with body momentum ``Π = J ω`` and torques ``τ`` from the energy. Dissipation (Kelvin–Voigt strain
 rate damping and drag) enters as the discrete Lagrange–d'Alembert end-of-step force ``Δt·fᵈ``
-computed from the step's strain increments, so no extra implicit solve is needed.
+computed from the step's strain increments, so no extra implicit solve is needed. The step carries
+the forces of its end configuration to the next step, and with Kelvin–Voigt damping its strains
+too, so each step evaluates the strain map once.
 Symplectic and momentum preserving, second order; conditionally stable (see
 :func:`jaxbeam.explicit_stability_limit`), and it needs ``|ω Δt| < π`` per node.
 """
@@ -23,6 +25,7 @@ import jax.numpy as jnp
 from ..energy import applied_forces, dissipative_forces
 from ..lie import cayley, hat
 from ..newton import newton_small
+from ..rod import element_strains
 from ..scene import RodState
 from ..stability import explicit_stability_limit
 from .base import AbstractIntegrator, StepStats
@@ -86,7 +89,10 @@ class ExplicitLGVI(AbstractIntegrator):
                 )
 
     def init(self, scene, state, t):
-        return applied_forces(scene, state.phi, state.R, t)
+        f, tau = applied_forces(scene, state.phi, state.R, t)
+        if scene.damping is None:
+            return f, tau
+        return (f, tau) + element_strains(state.phi, state.R, scene.rod.h)
 
     def step(self, scene, state, aux, t, reference):
         dt = jnp.asarray(self.dt, state.phi.dtype)
@@ -94,7 +100,7 @@ class ExplicitLGVI(AbstractIntegrator):
         m = rod.node_mass()[:, None]
         J = rod.node_inertia()
         rfree = jnp.asarray(scene.rotation_free())
-        f, tau = aux
+        f, tau = aux[:2]
         # translation: half kick + drift
         p_half = m * state.v + 0.5 * dt * f
         phi1 = state.phi + dt * p_half / m
@@ -107,11 +113,13 @@ class ExplicitLGVI(AbstractIntegrator):
         t1 = t + dt
         q1 = scene.apply_boundary(RodState(phi1, R1, state.v, state.omega), t1, reference)
         f1, tau1 = applied_forces(scene, q1.phi, q1.R, t1)
-        fd, taud = dissipative_forces(scene, q1.phi, q1.R, state.phi, state.R, dt)
+        # Kelvin–Voigt: the previous strains are carried; the new ones share the forces' strain map
+        strains1 = element_strains(q1.phi, q1.R, rod.h) if scene.damping is not None else ()
+        fd, taud = dissipative_forces(scene, q1.phi, q1.R, state.phi, state.R, dt, prev_strains=aux[2:] or None)
         p1 = p_half + 0.5 * dt * f1 + dt * fd
         Pi1 = jnp.einsum("nji,nj->ni", F, Pi_half) + 0.5 * dt * tau1 + dt * taud
         new = scene.apply_boundary(RodState(q1.phi, q1.R, p1 / m, Pi1 / J), t1, reference)
         tol = self.newton_tol if self.newton_tol is not None else 1e3 * float(jnp.finfo(dt.dtype).eps)
         rmax = jnp.max(jnp.where(rfree, res, 0.0))
         stats = StepStats(jnp.max(jnp.where(rfree, iters, 0)), rmax, rmax <= tol)
-        return new, (f1, tau1), stats
+        return new, (f1, tau1) + strains1, stats
