@@ -1,7 +1,7 @@
 """Cost of gradients through rollouts: time of loss-and-gradient over time of the forward rollout,
 and compiled peak memory against the number of steps (with and without checkpointing).
 
-    python benchmarks/gradients.py [--quick] [--json PATH] [--n 10,40]
+    python benchmarks/gradients.py [--quick] [--json PATH] [--n 10,40] [--threads K]
 
 ``--quick`` (under 3 minutes: N = 10, explicit 100/400/1600 steps with and without checkpointing,
 generalized-α 25/100 steps with it) is a smoke run; the default runs N = 10 and 40, explicit up to
@@ -10,13 +10,37 @@ generalized-α 25/100 steps with it) is a smoke run; the default runs N = 10 and
 Records (integrator, n_elements, n_steps, checkpoint, forward_s, grad_s, ratio,
 peak_memory_bytes) go to ``benchmarks/results/gradients.json`` and a PNG beside it. Peak memory is
 XLA's compiled temporary-buffer size for the program (``memory_analysis``), a machine-independent
-measure of what reverse mode stores."""
+measure of what reverse mode stores.
+
+``--threads K`` confines the process to K of its CPU cores before JAX starts (XLA sizes its
+thread pool to them; records carry ``cpu_threads``). On a 2-core machine the gradient programs ran
+slower with both cores than with one: XLA runs their independent kernels concurrently, and for
+kernels this small that costs more than it gains (measured: N = 40, 1600 steps, 94–157 µs of wall
+time per step with two cores, 71–81 µs with one; the forward 15 µs either way)."""
 
 import argparse
 import json
+import os
+import sys
 from pathlib import Path
 
-import jax
+
+def _confine_threads(argv):
+    """Apply ``--threads K`` (CPU affinity) before JAX initialises its CPU client."""
+    vals = [a.split("=", 1)[1] for a in argv if a.startswith("--threads=")]
+    vals += [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--threads"]
+    if vals:
+        k = int(vals[-1])
+        cores = sorted(os.sched_getaffinity(0))
+        if not 1 <= k <= len(cores):
+            raise SystemExit(f"--threads must be between 1 and {len(cores)}; got {k}")
+        os.sched_setaffinity(0, set(cores[:k]))
+    return len(os.sched_getaffinity(0))
+
+
+CPU_THREADS = _confine_threads(sys.argv)
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
@@ -48,6 +72,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=str(Path(__file__).parent / "results" / "gradients.json"))
+    ap.add_argument("--threads", type=int, default=None, help="CPU cores to run on (default: all)")
     ap.add_argument("--n", default=None, help="element counts (explicit Δt = 2e-5·10/N, its stable step); "
                                               "default 10,40 (--quick: 10)")
     a = ap.parse_args()
@@ -66,7 +91,7 @@ def main():
                 cg, g, pg = timeit(jax.value_and_grad(loss), B, repeat=5)
                 rec = dict(integrator=name, n_elements=n, n_steps=steps, checkpoint=ckpt, forward_s=f, grad_s=g,
                            ratio=g / f, compile_forward_s=cf, compile_grad_s=cg, peak_memory_bytes=pg,
-                           forward_peak_memory_bytes=pf)
+                           forward_peak_memory_bytes=pf, cpu_threads=CPU_THREADS)
                 records.append(rec)
                 print(f"{name:18s} N {n:3d} steps {steps:5d} ckpt {ckpt!s:5s}: forward {f:.4f} s, grad {g:.4f} s, "
                       f"ratio {g / f:5.2f}, peak {pg / 1e6:8.2f} MB")
