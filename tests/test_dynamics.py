@@ -128,40 +128,6 @@ def timoshenko_cantilever_omega1(L, EI, kGA, rhoA, rhoI, n=40):
     return float(np.sqrt(np.min(lam)))
 
 
-def test_first_frequency_timoshenko():
-    n = 20
-    scene, c = p1(n)
-    rod = scene.rod
-    scene = jb.Scene(rod)  # no gravity: free vibration about the straight state
-    L = c["length_m"]
-    EI, kGA, rhoA, rhoI = [float(x) for x in (rod.K[0, 1], rod.C[0, 2], rod.rhoA[0], rod.rhoJ[0, 1])]
-    w_ref = timoshenko_cantilever_omega1(L, EI, kGA, rhoA, rhoI)
-    w_eb = 1.8751**2 * np.sqrt(EI / (rhoA * L**4))
-    assert 0.99 * w_eb < w_ref < w_eb  # Timoshenko slightly below Euler–Bernoulli
-    # first EB mode shape as initial displacement (amplitude 1e-4 ℓ), sections normal to it
-    s = np.asarray(rod.arc_length()) / L
-    b = 1.8751040687
-    sig = (np.cosh(b) + np.cos(b)) / (np.sinh(b) + np.sin(b))
-    mode = lambda u: np.cosh(b * u) - np.cos(b * u) - sig * (np.sinh(b * u) - np.sin(b * u))
-    dmode = lambda u: b * (np.sinh(b * u) + np.sin(b * u) - sig * (np.cosh(b * u) - np.cos(b * u)))
-    A = 1e-4 * L / mode(1.0)
-    phi = np.stack([s * L, 0 * s, A * mode(s)], -1)
-    R = jax.vmap(lambda a: lie.exp_so3(jnp.array([0.0, -1.0, 0.0]) * a))(jnp.asarray(A * dmode(s) / L))
-    x0 = jb.RodState(jnp.asarray(phi), R, jnp.zeros_like(phi), jnp.zeros_like(phi))
-    T = 2 * np.pi / w_ref
-    dt = 2e-5
-    nsteps = int(np.ceil(11 * T / dt))
-    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), x0, t1=nsteps * dt, save_every=1, checkpoint=False)
-    z = np.asarray(sol.tip[:, 2])
-    t = np.asarray(sol.ts)
-    i = np.where((z[:-1] > 0) & (z[1:] <= 0))[0]
-    tc = t[i] + dt * z[i] / (z[i] - z[i + 1])  # interpolated downward zero crossings
-    assert len(tc) >= 11
-    period = (tc[-1] - tc[0]) / (len(tc) - 1)
-    rel = abs(2 * np.pi / period - w_ref) / w_ref
-    assert rel < 5e-3, (2 * np.pi / period, w_ref, rel)
-
-
 def _mode1_state(rod, L, amplitude):
     """Straight cantilever displaced into its first Euler–Bernoulli mode (tip deflection
     ``amplitude``), sections normal to the deflected line, at rest."""
@@ -174,6 +140,31 @@ def _mode1_state(rod, L, amplitude):
     phi = np.stack([s * L, 0 * s, A * mode(s)], -1)
     R = jax.vmap(lambda a: lie.exp_so3(jnp.array([0.0, -1.0, 0.0]) * a))(jnp.asarray(A * dmode(s) / L))
     return jb.RodState(jnp.asarray(phi), R, jnp.zeros_like(phi), jnp.zeros_like(phi))
+
+
+def test_first_frequency_timoshenko():
+    n = 20
+    scene, c = p1(n)
+    rod = scene.rod
+    scene = jb.Scene(rod)  # no gravity: free vibration about the straight state
+    L = c["length_m"]
+    EI, kGA, rhoA, rhoI = [float(x) for x in (rod.K[0, 1], rod.C[0, 2], rod.rhoA[0], rod.rhoJ[0, 1])]
+    w_ref = timoshenko_cantilever_omega1(L, EI, kGA, rhoA, rhoI)
+    w_eb = 1.8751**2 * np.sqrt(EI / (rhoA * L**4))
+    assert 0.99 * w_eb < w_ref < w_eb  # Timoshenko slightly below Euler–Bernoulli
+    x0 = _mode1_state(rod, L, 1e-4 * L)  # first EB mode shape, amplitude 1e-4 ℓ
+    T = 2 * np.pi / w_ref
+    dt = 2e-5
+    nsteps = int(np.ceil(11 * T / dt))
+    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), x0, t1=nsteps * dt, save_every=1, checkpoint=False)
+    z = np.asarray(sol.tip[:, 2])
+    t = np.asarray(sol.ts)
+    i = np.where((z[:-1] > 0) & (z[1:] <= 0))[0]
+    tc = t[i] + dt * z[i] / (z[i] - z[i + 1])  # interpolated downward zero crossings
+    assert len(tc) >= 11
+    period = (tc[-1] - tc[0]) / (len(tc) - 1)
+    rel = abs(2 * np.pi / period - w_ref) / w_ref
+    assert rel < 5e-3, (2 * np.pi / period, w_ref, rel)
 
 
 def test_kelvin_voigt_modal_damping_ratio():
