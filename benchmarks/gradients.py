@@ -26,11 +26,12 @@ from pathlib import Path
 
 
 def _confine_threads(argv):
-    """Apply ``--threads K`` (CPU affinity) before JAX initialises its CPU client."""
-    vals = [a.split("=", 1)[1] for a in argv if a.startswith("--threads=")]
-    vals += [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--threads"]
-    if vals:
-        k = int(vals[-1])
+    """Apply ``--threads K`` (CPU affinity) before JAX initialises its CPU client; ``main``'s parser
+    declares the option too (for ``--help``)."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--threads", type=int, default=None)
+    k = pre.parse_known_args(argv)[0].threads
+    if k is not None:
         cores = sorted(os.sched_getaffinity(0))
         if not 1 <= k <= len(cores):
             raise SystemExit(f"--threads must be between 1 and {len(cores)}; got {k}")
