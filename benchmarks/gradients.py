@@ -1,14 +1,16 @@
 """Cost of gradients through rollouts: time of loss-and-gradient over time of the forward rollout,
-and compiled peak memory against the number of steps (with and without checkpointing).
+and compiled peak memory against the number of steps, for each of ``simulate``'s checkpoint modes:
+``True`` (√-blocks), ``"steps"`` (every step's input stored, each step rematerialised once) and
+``False`` (every step's linearisation stored).
 
     python benchmarks/gradients.py [--quick] [--json PATH] [--n 10,40] [--threads K]
 
-``--quick`` (under 3 minutes: N = 10, explicit 100/400/1600 steps with and without checkpointing,
-generalized-α 25/100 steps with it) is a smoke run; the default runs N = 10 and 40, explicit up to
-6400 steps and generalized-α up to 400, both with and without checkpointing.
+``--quick`` (under 3 minutes: N = 10, explicit 100/400/1600 steps in all three modes,
+generalized-α 25/100 steps with ``True`` and ``"steps"``) is a smoke run; the default runs N = 10
+and 40, explicit up to 6400 steps and generalized-α up to 400, in all three modes.
 
-Records (integrator, n_elements, n_steps, checkpoint, forward_s, grad_s, ratio,
-peak_memory_bytes) go to ``benchmarks/results/gradients.json`` and a PNG beside it. Peak memory is
+Records (integrator, n_elements, n_steps, checkpoint — true, false or "steps" —, forward_s,
+grad_s, ratio, peak_memory_bytes) go to ``benchmarks/results/gradients.json`` and a PNG beside it. Peak memory is
 XLA's compiled temporary-buffer size for the program (``memory_analysis``), a machine-independent
 measure of what reverse mode stores.
 
@@ -86,7 +88,7 @@ def main():
         step_list = ([100, 400, 1600] if name == "explicit_lgvi" else [25, 100]) if a.quick else (
             [100, 400, 1600, 6400] if name == "explicit_lgvi" else [25, 100, 400])
         for steps in step_list:
-            for ckpt in ((True,) if (a.quick and name == "generalized_alpha") else (True, False)):
+            for ckpt in ((True, "steps") if (a.quick and name == "generalized_alpha") else (True, "steps", False)):
                 loss = make(n, integ, steps, ckpt)
                 cf, f, pf = timeit(loss, B, repeat=5)
                 cg, g, pg = timeit(jax.value_and_grad(loss), B, repeat=5)
@@ -106,7 +108,7 @@ def main():
 
         fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
         for n, name, _ in configs:
-            for ck, ls in ((True, "-"), (False, "--")):
+            for ck, ls in ((True, "-"), ("steps", "-."), (False, "--")):
                 r = [x for x in records if x["integrator"] == name and x["checkpoint"] == ck and x["n_elements"] == n]
                 s = [x["n_steps"] for x in r]
                 lab = f"{name} N={n} ckpt={ck}"

@@ -15,6 +15,12 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.ad_checkpoint import checkpoint_name
+
+#: Name given to a Newton solve's converged solution inside its derivative rule, so that a
+#: rematerialised step can keep it (``jax.checkpoint_policies.save_only_these_names``) and
+#: recompute only the linearisation at it, not the iterations.
+NEWTON_SOLUTION = "jaxbeam_newton_solution"
 
 __all__ = ["newton_small", "newton_block", "NewtonStats"]
 
@@ -152,6 +158,7 @@ def _newton_block_jvp(residual, retract, rtol, atol, max_iter, ls_steps, lin_rto
     base0, args, d0 = primals
     _, dargs, _ = tangents
     base, stats = _newton_block(residual, retract, base0, args, d0, rtol, atol, max_iter, ls_steps, lin_rtol)
+    base = checkpoint_name(base, NEWTON_SOLUTION)
     J = assemble_block_tridiagonal(lambda d: residual(d, base, args), d0)
     _, dr = jax.jvp(lambda a: residual(d0, base, a), (args,), (dargs,))
     ddelta, _ = block_tridiagonal_solve(J, -dr, rtol=lin_rtol)

@@ -3,9 +3,10 @@
 The whole rollout is one ``lax.scan`` (compiled once per scene structure and step count); save
 times are step multiples, states are stored only at chunk ends, and with ``checkpoint=True`` each
 chunk's steps are rematerialised in reverse mode in √-sized blocks, so gradient memory grows like
-√T rather than T (integrators whose steps are cheap to recompute, the explicit one, have each step
-rematerialised inside its block as well: only step inputs are stored). A non-finite state or an
-unconverged solve is recorded with its step; by default :func:`simulate` then raises
+√T rather than T (each step is rematerialised inside its block as well: only step inputs and
+converged Newton solutions are stored). ``checkpoint="steps"`` stores every step's input and
+rematerialises each step once (memory ∝ T × the state, no extra forward rollout). A non-finite
+state or an unconverged solve is recorded with its step; by default :func:`simulate` then raises
 :class:`SimulationError` naming the step, the time and a remedy.
 """
 
@@ -20,6 +21,7 @@ import numpy as np
 
 from ._checks import concrete
 from .integrators.base import AbstractIntegrator, StepStats
+from .newton import NEWTON_SOLUTION
 from .scene import RodState, Scene
 
 __all__ = ["simulate", "Solution", "SimulationError", "save_steps"]
@@ -71,26 +73,44 @@ def save_steps(dt, t0, ts):
     return k
 
 
+#: What a rematerialised step keeps: only the converged solutions of its Newton solves.
+_KEEP_SOLUTIONS = jax.checkpoint_policies.save_only_these_names(NEWTON_SOLUTION)
+
+
 def _aggregate(a: StepStats, b: StepStats):
     return StepStats(
         jnp.maximum(a.iterations, b.iterations), jnp.maximum(a.residual, b.residual), a.converged & b.converged
     )
 
 
-def _scan_steps(body, carry, n, checkpoint, remat_steps=False):
-    """Run ``body`` n times; with ``checkpoint`` in √n blocks, each rematerialised in reverse mode.
+def _block_length(n):
+    """Block length for √-checkpointing n steps: the divisor b of n within a factor 2 of √n with
+    the least n/b + b (one block scan and no remainder scan: the step is compiled once, not
+    twice), else ⌈√n⌉ with a remainder."""
+    r = math.sqrt(n)
+    divisors = [b for b in range(max(1, int(r / 2)), int(2 * r) + 1) if n % b == 0]
+    return min(divisors, key=lambda b: n // b + b) if divisors else int(math.ceil(r))
 
-    ``remat_steps`` (with ``checkpoint``): each step is rematerialised too, so a block's backward
-    pass stores only the step inputs and recomputes each step's linearisation when it reaches it
-    (for steps that are cheap to recompute: 3.4–4.9× less memory for the explicit step, no slower)."""
+
+def _scan_steps(body, carry, n, checkpoint, remat_steps=False):
+    """Run ``body`` n times; how reverse mode stores the steps depends on ``checkpoint``:
+
+    - ``False``: every step's linearisation is stored (memory ∝ n × a step's residuals);
+    - ``"steps"``: only every step's input is stored and each step is rematerialised when the
+      backward pass reaches it, keeping Newton solutions (memory ∝ n × the state; one extra
+      step linearisation per step, no extra Newton iterations);
+    - ``True``: √n blocks, each rematerialised in reverse mode (memory ∝ √n; one extra forward
+      rollout). ``remat_steps``: each step of a block is rematerialised too, keeping Newton
+      solutions, so a block's backward pass stores only the step inputs (explicit step 3.4–4.9×,
+      generalized-α 2.2–3× less memory, no slower)."""
     if n == 0:
         return carry
-    if checkpoint and remat_steps:
-        body = jax.checkpoint(body, policy=jax.checkpoint_policies.nothing_saveable)
+    if checkpoint == "steps" or (checkpoint is True and remat_steps):
+        body = jax.checkpoint(body, policy=_KEEP_SOLUTIONS)
     run = lambda c, k: jax.lax.scan(lambda c, _: (body(c), None), c, None, length=k)[0]
-    if not checkpoint or n < 16:
+    if checkpoint is not True or n < 16:
         return run(carry, n)
-    b = int(math.ceil(math.sqrt(n)))
+    b = _block_length(n)
     a, r = divmod(n, b)
     block = jax.checkpoint(lambda c: run(c, b))
     carry = jax.lax.scan(lambda c, _: (block(c), None), carry, None, length=a)[0]
@@ -194,7 +214,7 @@ def simulate(
     t0: float = 0.0,
     ts=None,
     save_every: int | None = None,
-    checkpoint: bool = True,
+    checkpoint: bool | str = True,
     throw: bool = True,
 ) -> Solution:
     """Roll out ``scene`` with ``integrator`` from ``state0`` (default: rest) over ``[t0, t1]``.
@@ -202,8 +222,16 @@ def simulate(
     Save times: ``ts`` (on the step grid), or every ``save_every`` steps, or only ``t1``. The
     initial state is included when ``t0`` is among the save times. ``throw=False`` returns the
     :class:`Solution` with ``failed_step``/``unconverged_step`` set instead of raising.
+    ``checkpoint`` sets what reverse mode stores: ``True`` (√-blocks: memory ∝ √steps, one extra
+    forward rollout), ``"steps"`` (every step's input and Newton solution: memory ∝ steps × the
+    state, a fraction of ``False``'s, at about its speed: no extra forward rollout) or ``False``
+    (every step's linearisation).
     Works under ``jax.jit``/``jax.vmap``/``jax.grad`` (then errors are raised by
     ``eqx.error_if`` with a message that cannot include the step: inspect the Solution)."""
+    if isinstance(checkpoint, (bool, np.bool_)):
+        checkpoint = bool(checkpoint)
+    elif not (isinstance(checkpoint, str) and checkpoint == "steps"):
+        raise ValueError(f"checkpoint must be True, False or 'steps'; got {checkpoint!r}")
     if state0 is None:
         state0 = scene.initial_state()
     elif concrete(state0.phi) is not None:

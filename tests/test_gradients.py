@@ -58,12 +58,24 @@ def _ei_loss(s, checkpoint=False):
 _EI_GRAD = jax.jit(jax.grad(_ei_loss))
 
 
-def test_checkpointed_gradient_equals_plain():
-    """√-block rematerialisation (simulate's default) changes nothing but memory (EI-profile scene:
-    checkpointing is independent of what the scene holds)."""
+@pytest.mark.parametrize("checkpoint", [True, "steps"])
+def test_checkpointed_gradient_equals_plain(checkpoint):
+    """√-block rematerialisation (simulate's default) and per-step rematerialisation change nothing
+    but memory and time (EI-profile scene: checkpointing is independent of what the scene holds)."""
     s = 1.0 + 0.5 * X
-    np.testing.assert_allclose(jax.jit(jax.grad(lambda s: _ei_loss(s, checkpoint=True)))(s), _EI_GRAD(s),
+    np.testing.assert_allclose(jax.jit(jax.grad(lambda s: _ei_loss(s, checkpoint=checkpoint)))(s), _EI_GRAD(s),
                                rtol=1e-9, atol=1e-16)
+
+
+def test_checkpoint_blocks_and_bad_mode():
+    """√-blocks: a divisor of the step count near √n where there is one (one block scan, the step
+    compiled once), else ⌈√n⌉ and a remainder; an unknown checkpoint mode is refused by name."""
+    from jaxbeam.simulate import _block_length
+
+    for n, b in [(16, 4), (75, 5), (225, 15), (1600, 40), (1000, 25), (97, 10)]:
+        assert _block_length(n) == b, (n, _block_length(n))
+    with pytest.raises(ValueError, match="checkpoint"):
+        jb.simulate(_ei_scene(1.0 + 0.5 * X), INTEG, t1=T1, checkpoint="blocks")
 
 
 def test_vmap_grad_equals_per_sample_and_batched_sum():

@@ -9,7 +9,9 @@ must stay differentiable in the strain rates, or Newton's Jacobian and the impli
 derivative miss the velocity dependence (a stop_gradient there once gave derivatives 0.4 % off
 while Newton still converged). One compilation per integrator gives the value, the jvp (forward
 mode) and the gradient (reverse mode, the transpose of the same linearisation); its value output
-gives the difference quotients."""
+gives the difference quotients. The two integrators take the two rematerialising checkpoint modes
+(generalized-α √-blocks, the midpoint rule every step), whose recomputed steps keep their Newton
+solutions and redo only the linearisation at them."""
 
 import zlib
 
@@ -30,7 +32,8 @@ def derivs(request):
     kind = request.param
     integ = (jb.GeneralizedAlpha(DT, rho_inf=0.8, jacobian="lagged") if kind == "genalpha"
              else jb.ImplicitMidpoint(DT, rtol=1e-13, atol=1e-15))
-    return kind, forward_and_reverse(lambda p, v: design_loss(p, v, integ, T1))
+    checkpoint = True if kind == "genalpha" else "steps"
+    return kind, forward_and_reverse(lambda p, v: design_loss(p, v, integ, T1, checkpoint=checkpoint))
 
 
 @pytest.mark.parametrize("family", FAMILIES)

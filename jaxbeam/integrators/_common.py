@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
 
 from ..lie import exp_so3, log_so3
 from ..scene import RodState
@@ -121,7 +122,7 @@ from functools import partial as _partial
 import numpy as _np
 
 from ..blocktri import _BlockLU, _factor, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
-from ..newton import NewtonStats
+from ..newton import NEWTON_SOLUTION, NewtonStats
 
 
 def wrap_rotations(dq):
@@ -269,6 +270,7 @@ def _increment_solve_jvp(residual, rtol, atol, max_iter, ls_steps, lin_rtol, nat
     _, dargs, _, _ = tangents
     x, st, f = _increment_solve(residual, x0s, args, w, jac0, rtol, atol, max_iter, ls_steps, lin_rtol, natural,
                                 max_step, accept, theta_max)
+    x = checkpoint_name(x, NEWTON_SOLUTION)
     # the exact Jacobian at the solution (the lagged factors only steered the iteration)
     J = assemble_block_tridiagonal(lambda d: residual(d, args), x)
     _, dr = jax.jvp(lambda a: residual(x, a), (args,), (dargs,))

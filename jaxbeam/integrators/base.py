@@ -41,9 +41,12 @@ class AbstractIntegrator(eqx.Module):
     """Base class of all integrators (see the module docstring for the protocol)."""
 
     dt: eqx.AbstractVar[float]
-    #: Rematerialise every step in reverse mode (with ``simulate(checkpoint=True)``): worthwhile
-    #: for steps that are cheap to recompute (the explicit step), not for Newton solves.
-    remat_steps: ClassVar[bool] = False
+    #: Rematerialise every step inside its √-block in reverse mode (``simulate(checkpoint=True)``),
+    #: keeping only the step inputs and the converged Newton solutions (``newton.NEWTON_SOLUTION``),
+    #: so the recomputation is the step's linearisation, not its iterations: 2.2–3× less memory
+    #: than storing the block's linearisations, as fast (``benchmarks/gradients.py``). An
+    #: integrator whose solves are not so named should set it False.
+    remat_steps: ClassVar[bool] = True
 
     def check(self, scene, state) -> None:
         """Host-side validation before a rollout; raises ``ValueError`` naming the problem."""

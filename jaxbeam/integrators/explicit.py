@@ -17,8 +17,6 @@ Symplectic and momentum preserving, second order; conditionally stable (see
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 import jax
 import jax.numpy as jnp
 
@@ -69,7 +67,6 @@ class ExplicitLGVI(AbstractIntegrator):
     max_iter: int = 20
     check_stability: bool = True
     newton_tol: float | None = None
-    remat_steps: ClassVar[bool] = True  # reverse mode stores 3.4–4.9× less, as fast (benchmarks/gradients.py)
 
     def check(self, scene, state):
         if not self.dt > 0:
