@@ -26,6 +26,7 @@ from ._checks import concrete
 from .boundary import DistributedForce, DistributedTorque, EndForce, EndMoment
 from .energy import dissipative_forces, gravity_energy, load_forces, magnetic_energy
 from .integrators.base import AbstractIntegrator, StepStats
+from .rod import element_strains
 from .scene import RodState, Scene
 
 __all__ = [
@@ -156,7 +157,10 @@ class PlanarLGVI(AbstractIntegrator):
 
     def init(self, scene, state, t):
         xz, th, _, _ = planar_coordinates(state)
-        return planar_forces(scene, xz, th, t)
+        f, tau = planar_forces(scene, xz, th, t)
+        if scene.damping is None:
+            return f, tau
+        return (f, tau) + element_strains(state.phi, state.R, scene.rod.h)  # carried as by ExplicitLGVI
 
     def step(self, scene, state, aux, t, reference):
         dt = jnp.asarray(self.dt, state.phi.dtype)
@@ -165,7 +169,7 @@ class PlanarLGVI(AbstractIntegrator):
         J = rod.node_inertia()[:, 1]
         rfree = jnp.asarray(scene.rotation_free())
         xz, th, v, w = planar_coordinates(state)
-        f, tau = aux
+        f, tau = aux[:2]
         p_half = m * v + 0.5 * dt * f
         xz1 = xz + dt * p_half / m
         Pi_half = J * w + 0.5 * dt * tau
@@ -177,8 +181,9 @@ class PlanarLGVI(AbstractIntegrator):
         q1 = scene.apply_boundary(RodState(phi1, R1, state.v, state.omega), t1, reference)
         xz1, th1, _, _ = planar_coordinates(q1)
         f1, tau1 = planar_forces(scene, xz1, th1, t1)
+        strains1 = element_strains(q1.phi, q1.R, rod.h) if scene.damping is not None else ()
         if scene.damping is not None or scene.drag is not None:
-            fd, taud = dissipative_forces(scene, q1.phi, q1.R, state.phi, state.R, dt)
+            fd, taud = dissipative_forces(scene, q1.phi, q1.R, state.phi, state.R, dt, prev_strains=aux[2:] or None)
             f1d, tau1d = f1 + 2.0 * fd[:, (0, 2)], tau1 + 2.0 * taud[:, 1]
         else:
             f1d, tau1d = f1, tau1
@@ -189,4 +194,4 @@ class PlanarLGVI(AbstractIntegrator):
         w3 = jnp.stack([jnp.zeros_like(w1), w1, jnp.zeros_like(w1)], -1)
         new = scene.apply_boundary(RodState(q1.phi, q1.R, v3, w3), t1, reference)
         stats = StepStats(jnp.asarray(0, jnp.int32), jnp.zeros((), dt.dtype), jnp.all(ok | ~rfree))
-        return new, (f1, tau1), stats
+        return new, (f1, tau1) + strains1, stats

@@ -19,9 +19,14 @@ def test_planar_energy_equals_3d():
     np.testing.assert_allclose(planar_elastic_energy(rod, xz, th), jb.elastic_energy(rod, phi, R), rtol=1e-12)
 
 
-@pytest.mark.parametrize("case", ["P2", "P3"])
+@pytest.mark.parametrize("case", ["P2", "P3", "P3+KV"])
 def test_planar_run_matches_3d_to_roundoff(case):
-    scene, _ = jb.case_scene(case, 10)
+    """Same steps to round-off: elasticity, gravity and field (P2), drag (P3), and Kelvin–Voigt
+    damping on top, whose previous strains both integrators carry from step to step."""
+    scene, _ = jb.case_scene(case.split("+")[0], 10)
+    if case.endswith("+KV"):
+        scene = jb.Scene(scene.rod, gravity=scene.gravity, field=scene.field, drag=scene.drag,
+                         damping=jb.KelvinVoigt.from_ratio(scene.rod, 1e-5))
     kw = dict(t1=0.02, ts=[0.01, 0.02])
     s3 = jb.simulate(scene, jb.ExplicitLGVI(dt=2e-5), **kw)
     s2 = jb.simulate(scene, PlanarLGVI(dt=2e-5), **kw)
