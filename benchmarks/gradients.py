@@ -10,9 +10,10 @@ generalized-α 25/100 steps with ``True`` and ``"steps"``) is a smoke run; the d
 and 40, explicit up to 6400 steps and generalized-α up to 400, in all three modes.
 
 Records (integrator, n_elements, n_steps, checkpoint — true, false or "steps" —, forward_s,
-grad_s, ratio, peak_memory_bytes) go to ``benchmarks/results/gradients.json`` and a PNG beside it. Peak memory is
-XLA's compiled temporary-buffer size for the program (``memory_analysis``), a machine-independent
-measure of what reverse mode stores.
+grad_s, ratio, peak_memory_bytes) go to ``benchmarks/results/gradients.json`` and a PNG beside it.
+The forward and the loss-and-gradient are timed interleaved (best of 5–50 rounds each), so that
+drift on a shared machine moves both alike. Peak memory is XLA's compiled temporary-buffer size for the
+program (``memory_analysis``), a machine-independent measure of what reverse mode stores.
 
 ``--threads K`` confines the process to K of its CPU cores before JAX starts (XLA sizes its
 thread pool to them; records carry ``cpu_threads``). On a 2-core machine the gradient programs ran
@@ -24,6 +25,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 
@@ -47,9 +49,9 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-from _timing import compile_and_time  # noqa: E402
 
 
 def make(n, integ, steps, checkpoint):
@@ -64,11 +66,32 @@ def make(n, integ, steps, checkpoint):
     return loss
 
 
-def timeit(fn, arg, repeat=3):
-    c, best, _, compiled = compile_and_time(fn, arg, repeat)
+def _peak(compiled):
     mem = compiled.memory_analysis()
-    peak = int(getattr(mem, "temp_size_in_bytes", 0)) if mem is not None else -1
-    return c, best, peak
+    return int(getattr(mem, "temp_size_in_bytes", 0)) if mem is not None else -1
+
+
+def time_pair(f, g, arg, repeat=5, budget_s=2.0):
+    """Compile ``f`` (the forward) and ``g`` (loss-and-gradient), then time them interleaved —
+    f, g, f, g, … — and keep each one's best: drift on a shared machine then moves both alike,
+    and the ratio holds. At least ``repeat`` rounds, more for short programs (up to 50, about
+    ``budget_s`` seconds), since the best of few runs of a millisecond program scatters.
+    Returns ``((compile_f, best_f, peak_f), (compile_g, best_g, peak_g))``."""
+    out = []
+    for fn in (f, g):
+        t0 = time.perf_counter()
+        c = jax.jit(fn).lower(arg).compile()
+        out.append([time.perf_counter() - t0, np.inf, c])
+        t0 = time.perf_counter()
+        jax.block_until_ready(c(arg))
+        out[-1][1] = time.perf_counter() - t0
+    rounds = int(min(50, max(repeat, budget_s / (out[0][1] + out[1][1]))))
+    for _ in range(rounds):
+        for o in out:
+            t0 = time.perf_counter()
+            jax.block_until_ready(o[2](arg))
+            o[1] = min(o[1], time.perf_counter() - t0)
+    return tuple((cs, best, _peak(c)) for cs, best, c in out)
 
 
 def main():
@@ -90,8 +113,7 @@ def main():
         for steps in step_list:
             for ckpt in ((True, "steps") if (a.quick and name == "generalized_alpha") else (True, "steps", False)):
                 loss = make(n, integ, steps, ckpt)
-                cf, f, pf = timeit(loss, B, repeat=5)
-                cg, g, pg = timeit(jax.value_and_grad(loss), B, repeat=5)
+                (cf, f, pf), (cg, g, pg) = time_pair(loss, jax.value_and_grad(loss), B, repeat=5)
                 rec = dict(integrator=name, n_elements=n, n_steps=steps, checkpoint=ckpt, forward_s=f, grad_s=g,
                            ratio=g / f, compile_forward_s=cf, compile_grad_s=cg, peak_memory_bytes=pg,
                            forward_peak_memory_bytes=pf, cpu_threads=CPU_THREADS)

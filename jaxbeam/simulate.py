@@ -102,7 +102,7 @@ def _scan_steps(body, carry, n, checkpoint, remat_steps=False):
     - ``True``: √n blocks, each rematerialised in reverse mode (memory ∝ √n; one extra forward
       rollout). ``remat_steps``: each step of a block is rematerialised too, keeping Newton
       solutions, so a block's backward pass stores only the step inputs (explicit step 3.4–4.9×,
-      generalized-α 2.2–3× less memory, no slower)."""
+      generalized-α 1.8–3× less memory, no slower)."""
     if n == 0:
         return carry
     if checkpoint == "steps" or (checkpoint is True and remat_steps):

@@ -43,7 +43,7 @@ class AbstractIntegrator(eqx.Module):
     dt: eqx.AbstractVar[float]
     #: Rematerialise every step inside its √-block in reverse mode (``simulate(checkpoint=True)``),
     #: keeping only the step inputs and the converged Newton solutions (``newton.NEWTON_SOLUTION``),
-    #: so the recomputation is the step's linearisation, not its iterations: 2.2–3× less memory
+    #: so the recomputation is the step's linearisation, not its iterations: 1.8–3× less memory
     #: than storing the block's linearisations, as fast (``benchmarks/gradients.py``). An
     #: integrator whose solves are not so named should set it False.
     remat_steps: ClassVar[bool] = True
