@@ -3,7 +3,7 @@ and compiled peak memory against the number of steps, for each of ``simulate``'s
 ``True`` (√-blocks), ``"steps"`` (every step's input stored, each step rematerialised once) and
 ``False`` (every step's linearisation stored).
 
-    python benchmarks/gradients.py [--quick] [--json PATH] [--n 10,40] [--threads K]
+    python benchmarks/gradients.py [--quick] [--json PATH] [--n 10,40] [--threads K] [--plot-only]
 
 ``--quick`` (under 3 minutes: N = 10, explicit 100/400/1600 steps in all three modes,
 generalized-α 25/100 steps with ``True`` and ``"steps"``) is a smoke run; the default runs N = 10
@@ -94,14 +94,51 @@ def time_pair(f, g, arg, repeat=5, budget_s=2.0):
     return tuple((cs, best, _peak(c)) for cs, best, c in out)
 
 
+def plot(records, path):
+    """Memory and ratio against steps: one colour per (integrator, N), one line style per mode."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as e:  # pragma: no cover
+        print("no plot:", e)
+        return
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    configs = sorted({(x["integrator"], x["n_elements"]) for x in records})
+    styles = {True: ("-", "o"), "steps": ("-.", "s"), False: (":", "^")}
+    for c, (name, n) in enumerate(configs):
+        for ck, (ls, mk) in styles.items():
+            r = [x for x in records
+                 if (x["integrator"], x["n_elements"]) == (name, n) and str(x["checkpoint"]) == str(ck)]
+            if not r:
+                continue
+            s = [x["n_steps"] for x in r]
+            kw = dict(color=f"C{c}", ls=ls, marker=mk, label=f"{name} N={n} checkpoint={ck}")
+            ax[0].loglog(s, [x["peak_memory_bytes"] for x in r], **kw)
+            ax[1].semilogx(s, [x["ratio"] for x in r], **kw)
+    ax[1].axhline(4, color="k", lw=0.8, ls=":")
+    threads = sorted({x.get("cpu_threads") for x in records}, key=str)
+    ax[0].set_xlabel("steps"); ax[0].set_ylabel("peak temp memory (bytes)"); ax[0].legend(fontsize=6)
+    ax[1].set_xlabel("steps"); ax[1].set_ylabel("grad time / forward time")
+    ax[1].set_title(f"cpu threads: {', '.join(map(str, threads))}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(f"wrote {path}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=str(Path(__file__).parent / "results" / "gradients.json"))
     ap.add_argument("--threads", type=int, default=None, help="CPU cores to run on (default: all)")
+    ap.add_argument("--plot-only", action="store_true", help="redraw the PNG from the --json records, run nothing")
     ap.add_argument("--n", default=None, help="element counts (explicit Δt = 2e-5·10/N, its stable step); "
                                               "default 10,40 (--quick: 10)")
     a = ap.parse_args()
+    if a.plot_only:
+        plot(json.loads(Path(a.json).read_text()), Path(a.json).with_suffix(".png"))
+        return
     a.n = a.n or ("10" if a.quick else "10,40")
     B = jnp.array([[0.0, 0.0, 0.02], [0.01, 0.0, 0.02], [0.0, 0.01, 0.02], [0.0, 0.0, 0.01]])
     configs = [(n, "explicit_lgvi", jb.ExplicitLGVI(dt=2e-5 * 10 / n, check_stability=False)) for n in map(int, a.n.split(","))]
@@ -122,27 +159,7 @@ def main():
                       f"ratio {g / f:5.2f}, peak {pg / 1e6:8.2f} MB")
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(records, indent=1))
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
-        for n, name, _ in configs:
-            for ck, ls in ((True, "-"), ("steps", "-."), (False, "--")):
-                r = [x for x in records if x["integrator"] == name and x["checkpoint"] == ck and x["n_elements"] == n]
-                s = [x["n_steps"] for x in r]
-                lab = f"{name} N={n} ckpt={ck}"
-                ax[0].loglog(s, [x["peak_memory_bytes"] for x in r], ls, marker="o", label=lab)
-                ax[1].semilogx(s, [x["ratio"] for x in r], ls, marker="o", label=lab)
-        ax[1].axhline(4, color="k", lw=0.8, ls=":")
-        ax[0].set_xlabel("steps"); ax[0].set_ylabel("peak temp memory (bytes)"); ax[0].legend(fontsize=6)
-        ax[1].set_xlabel("steps"); ax[1].set_ylabel("grad time / forward time")
-        fig.tight_layout()
-        fig.savefig(Path(a.json).with_suffix(".png"), dpi=110)
-    except Exception as e:  # pragma: no cover
-        print("no plot:", e)
+    plot(records, Path(a.json).with_suffix(".png"))
     print(f"wrote {a.json}")
 
 
