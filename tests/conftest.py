@@ -8,3 +8,18 @@ if "PYTEST_XDIST_WORKER" in os.environ and "xla_cpu_multi_thread_eigen" not in o
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+import gc  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop every compiled program when a test module ends. Each XLA:CPU executable holds its
+    machine code in many memory mappings; one xdist worker running a dozen modules kept ~30 000
+    of them per two modules and crashed in the compiler (segfault or abort) once it reached the
+    kernel's limit of 65 530 (``vm.max_map_count``)."""
+    yield
+    jax.clear_caches()
+    gc.collect()
