@@ -5,8 +5,8 @@ and compiled peak memory against the number of steps, for each of ``simulate``'s
 
     python benchmarks/gradients.py [--quick] [--json PATH] [--n 10,40] [--threads K] [--plot-only]
 
-``--quick`` (under 3 minutes: N = 10, explicit 100/400/1600 steps in all three modes,
-generalized-α 25/100 steps with ``True`` and ``"steps"``) is a smoke run; the default runs N = 10
+``--quick`` (under 3 minutes: N = 10, explicit 100/400/1600 steps and generalized-α 100 steps
+with ``True`` and ``"steps"``, generalized-α 25 steps with ``True``) is a smoke run; the default runs N = 10
 and 40, explicit up to 6400 steps and generalized-α up to 400, in all three modes.
 
 Records (integrator, n_elements, n_steps, checkpoint — true, false or "steps" —, forward_s,
@@ -148,7 +148,8 @@ def main():
         step_list = ([100, 400, 1600] if name == "explicit_lgvi" else [25, 100]) if a.quick else (
             [100, 400, 1600, 6400] if name == "explicit_lgvi" else [25, 100, 400])
         for steps in step_list:
-            for ckpt in ((True, "steps") if (a.quick and name == "generalized_alpha") else (True, "steps", False)):
+            quick_modes = (True,) if (name == "generalized_alpha" and steps == 25) else (True, "steps")
+            for ckpt in (quick_modes if a.quick else (True, "steps", False)):
                 loss = make(n, integ, steps, ckpt)
                 (cf, f, pf), (cg, g, pg) = time_pair(loss, jax.value_and_grad(loss), B, repeat=5)
                 rec = dict(integrator=name, n_elements=n, n_steps=steps, checkpoint=ckpt, forward_s=f, grad_s=g,
