@@ -70,6 +70,7 @@ def _solve_jvp(residual, jac, rtol, max_iter, primals, tangents):
     x0, args = primals
     _, dargs = tangents
     x, k, rel = _solve(residual, jac, x0, args, rtol, max_iter)
+    x = checkpoint_name(x, NEWTON_SOLUTION)
     J = jac(x, args)
     _, dr = jax.jvp(lambda a: residual(x, a), (args,), (dargs,))
     dx = -_solve_small(J, dr)
