@@ -50,9 +50,12 @@ def p3(n):
     return jb.case_scene("P3", n)[0]
 
 
-def rollout(scene, t1, ts, dt=DT):
-    """Explicit rollout from rest, saved at ``ts`` (non-finite states give a NaN loss, no raise)."""
-    return jb.simulate(scene, jb.ExplicitLGVI(dt=dt, check_stability=False), t1=t1, ts=ts, throw=False)
+def rollout(scene, t1, ts, dt=DT, checkpoint="steps"):
+    """Explicit rollout from rest, saved at ``ts`` (non-finite states give a NaN loss, no raise).
+    Reverse mode stores every step's input (``checkpoint="steps"``: a few MB for these rods and
+    horizons, and the fastest gradient; pass ``True`` for √-memory)."""
+    return jb.simulate(scene, jb.ExplicitLGVI(dt=dt, check_stability=False), t1=t1, ts=ts, throw=False,
+                       checkpoint=checkpoint)
 
 
 def save_times(t_from, t_to, dt_save):
