@@ -1,5 +1,6 @@
-"""Shared benchmark helpers: compile once (timed), then the best of several compiled runs; a
-rollout with a dynamic step count per save (one compilation for every step size)."""
+"""Shared benchmark helpers: compile once (timed), then the best of several compiled runs, or of
+several programs timed interleaved; a rollout with a dynamic step count per save (one compilation
+for every step size)."""
 
 import time
 
@@ -20,6 +21,22 @@ def compile_and_time(fn, arg, repeat=3):
         out = jax.block_until_ready(compiled(arg))
         best = min(best, time.perf_counter() - t0)
     return compile_s, best, out, compiled
+
+
+def time_interleaved(fns, arg, repeat=5, budget_s=2.0):
+    """Compile each of ``fns`` (:func:`compile_and_time`, one run), then time them interleaved —
+    f, g, f, g, … — keeping each one's best, so that drift on a shared machine moves all of them
+    alike and their ratios hold. At least ``repeat`` rounds, more for short programs (up to 50,
+    about ``budget_s`` seconds), since the best of few runs of a millisecond program scatters.
+    Returns ``[(compile_s, best_run_s, compiled), ...]`` in the order of ``fns``."""
+    out = [list(compile_and_time(fn, arg, repeat=1)) for fn in fns]
+    rounds = int(min(50, max(repeat, budget_s / sum(o[1] for o in out))))
+    for _ in range(rounds):
+        for o in out:
+            t0 = time.perf_counter()
+            jax.block_until_ready(o[3](arg))
+            o[1] = min(o[1], time.perf_counter() - t0)
+    return [(c, best, compiled) for c, best, _, compiled in out]
 
 
 @eqx.filter_jit

@@ -25,7 +25,6 @@ import argparse
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 
@@ -49,9 +48,9 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
+from _timing import time_interleaved  # noqa: E402
 
 
 def make(n, integ, steps, checkpoint):
@@ -69,29 +68,6 @@ def make(n, integ, steps, checkpoint):
 def _peak(compiled):
     mem = compiled.memory_analysis()
     return int(getattr(mem, "temp_size_in_bytes", 0)) if mem is not None else -1
-
-
-def time_pair(f, g, arg, repeat=5, budget_s=2.0):
-    """Compile ``f`` (the forward) and ``g`` (loss-and-gradient), then time them interleaved —
-    f, g, f, g, … — and keep each one's best: drift on a shared machine then moves both alike,
-    and the ratio holds. At least ``repeat`` rounds, more for short programs (up to 50, about
-    ``budget_s`` seconds), since the best of few runs of a millisecond program scatters.
-    Returns ``((compile_f, best_f, peak_f), (compile_g, best_g, peak_g))``."""
-    out = []
-    for fn in (f, g):
-        t0 = time.perf_counter()
-        c = jax.jit(fn).lower(arg).compile()
-        out.append([time.perf_counter() - t0, np.inf, c])
-        t0 = time.perf_counter()
-        jax.block_until_ready(c(arg))
-        out[-1][1] = time.perf_counter() - t0
-    rounds = int(min(50, max(repeat, budget_s / (out[0][1] + out[1][1]))))
-    for _ in range(rounds):
-        for o in out:
-            t0 = time.perf_counter()
-            jax.block_until_ready(o[2](arg))
-            o[1] = min(o[1], time.perf_counter() - t0)
-    return tuple((cs, best, _peak(c)) for cs, best, c in out)
 
 
 def plot(records, path):
@@ -151,7 +127,8 @@ def main():
             quick_modes = (True,) if (name == "generalized_alpha" and steps == 25) else (True, "steps")
             for ckpt in (quick_modes if a.quick else (True, "steps", False)):
                 loss = make(n, integ, steps, ckpt)
-                (cf, f, pf), (cg, g, pg) = time_pair(loss, jax.value_and_grad(loss), B, repeat=5)
+                (cf, f, cfc), (cg, g, cgc) = time_interleaved((loss, jax.value_and_grad(loss)), B, repeat=5)
+                pf, pg = _peak(cfc), _peak(cgc)
                 rec = dict(integrator=name, n_elements=n, n_steps=steps, checkpoint=ckpt, forward_s=f, grad_s=g,
                            ratio=g / f, compile_forward_s=cf, compile_grad_s=cg, peak_memory_bytes=pg,
                            forward_peak_memory_bytes=pf, cpu_threads=CPU_THREADS)
