@@ -102,17 +102,22 @@ def _scan_steps(body, carry, n, checkpoint, remat_steps=False):
     - ``True``: √n blocks, each rematerialised in reverse mode (memory ∝ √n; one extra forward
       rollout). ``remat_steps``: each step of a block is rematerialised too, keeping Newton
       solutions, so a block's backward pass stores only the step inputs (explicit step 3.4–4.9×,
-      generalized-α 1.8–3× less memory, no slower)."""
+      generalized-α 1.8–3× less memory, no slower).
+
+    Both checkpoints sit inside a scan, which already keeps XLA from merging a rematerialised
+    step with the forward pass, so they are built with ``prevent_cse=False`` (JAX's advice for
+    this case): that lets XLA hoist loop-invariant work, such as the lumped masses, out of the
+    recomputed steps (explicit step, √-blocks: 2–4 % faster gradients)."""
     if n == 0:
         return carry
     if checkpoint == "steps" or (checkpoint is True and remat_steps):
-        body = jax.checkpoint(body, policy=_KEEP_SOLUTIONS)
+        body = jax.checkpoint(body, policy=_KEEP_SOLUTIONS, prevent_cse=False)
     run = lambda c, k: jax.lax.scan(lambda c, _: (body(c), None), c, None, length=k)[0]
     if checkpoint is not True or n < 16:
         return run(carry, n)
     b = _block_length(n)
     a, r = divmod(n, b)
-    block = jax.checkpoint(lambda c: run(c, b))
+    block = jax.checkpoint(lambda c: run(c, b), prevent_cse=False)
     carry = jax.lax.scan(lambda c, _: (block(c), None), carry, None, length=a)[0]
     return run(carry, r) if r else carry
 
