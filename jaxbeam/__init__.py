@@ -33,11 +33,13 @@ from .energy import (
     load_forces as load_forces,
     magnetic_forces as magnetic_forces,
     potential_energy as potential_energy,
+    pullback_forces as pullback_forces,
 )
 from .strain_map import (
     StrainGeometry as StrainGeometry,
     strain_geometry as strain_geometry,
     strain_pullback as strain_pullback,
+    strain_pullback_tangent as strain_pullback_tangent,
     strain_pushforward as strain_pushforward,
 )
 from .fields import (

@@ -3,10 +3,11 @@
 Energy first: elastic (2.8) with rest strains, gravity and magnetic potential (2.10), kinetic
 (2.7). Forces are minus the gradient of the discrete potential with rotations perturbed on the
 right, ``R_j exp(hat(δθ_j))``, so torques come out as physical body-frame vectors. They are
-written out in closed form (the elastic ones through the transpose of the strain map,
-:mod:`jaxbeam.strain_map`), so that their derivatives — Newton Jacobians, gradients through
-rollouts — are first-order automatic differentiation, not second derivatives of the energy; a
-test checks them against the automatic gradient of the energies. The magnetic torque ``μ × Rᵀb``
+written out in closed form (the elastic and Kelvin–Voigt ones through the transpose of the
+strain map, :mod:`jaxbeam.strain_map`, in :func:`pullback_forces`), and so are the elastic and
+Kelvin–Voigt forces' derivatives — the tangent stiffness and its transpose, which every Newton
+Jacobian and every gradient through a rollout applies; tests check the forces against the
+automatic gradient of the energies and the stiffness against their second derivatives. The magnetic torque ``μ × Rᵀb``
 and force ``(∂φb)ᵀRμ`` follow from the energy with the correct sign (the seed's (2.43)/(3.1)
 print the couple with the opposite sign; its power balance (3.6) has it right).
 """
@@ -19,9 +20,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .lie import log_so3
+from .lie import log_so3, vee
 from .rod import Rod, element_strains
-from .strain_map import strain_geometry, strain_pullback
+from .strain_map import strain_geometry, strain_pullback, strain_pullback_tangent
 
 __all__ = [
     "elastic_energy",
@@ -35,6 +36,7 @@ __all__ = [
     "magnetic_forces",
     "internal_forces",
     "dissipative_forces",
+    "pullback_forces",
 ]
 
 
@@ -83,12 +85,166 @@ def kinetic_energy(rod: Rod, v, omega):
 def elastic_forces(rod: Rod, phi, R, stretch=True):
     """Minus the gradient of :func:`elastic_energy`: nodal spatial forces and body torques
     (N+1, 3), in closed form (:func:`jaxbeam.strain_map.strain_pullback` of the section stresses
-    ``h C(ε−ε₀)``, ``h K(κ−κ₀)``)."""
-    g = strain_geometry(phi, R, rod.h)
-    hh = rod.h[:, None]
-    nu = hh * rod.C * (g.eps - rod.eps0) if stretch else jnp.zeros_like(g.eps)
-    gp, gt = strain_pullback(g, nu, hh * rod.K * (g.kappa - rod.kappa0))
+    ``h C(ε−ε₀)``, ``h K(κ−κ₀)``), with the closed-form tangent stiffness as their derivative
+    (:func:`pullback_forces`)."""
+    stress = _elastic_stress if stretch else _bending_stress
+    return pullback_forces(stress, phi, R, rod.h, (rod.C, rod.K, rod.eps0, rod.kappa0))
+
+
+def _elastic_stress(eps, kappa, h, p):
+    C, K, eps0, kappa0 = p
+    return h[:, None] * C * (eps - eps0), h[:, None] * K * (kappa - kappa0)
+
+
+def _bending_stress(eps, kappa, h, p):
+    _, K, _, kappa0 = p
+    return jnp.zeros_like(eps), h[:, None] * K * (kappa - kappa0)
+
+
+def _kelvin_voigt_stress(eps, kappa, h, p):
+    F, G, eps_prev, kappa_prev, dt = p
+    return h[:, None] / dt * F * (eps - eps_prev), h[:, None] / dt * G * (kappa - kappa_prev)
+
+
+def _pullback_forces(stress, phi, R, h, params):
+    g = strain_geometry(phi, R, h)
+    gp, gt = strain_pullback(g, *stress(g.eps, g.kappa, h, params))
     return -gp, -gt
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def pullback_forces(stress, phi, R, h, params):
+    """Nodal forces ``−(∂ε/∂q)ᵀν − (∂κ/∂q)ᵀμ`` (spatial forces and body torques, (N+1, 3)) of
+    section stresses ``(ν, μ) = stress(ε, κ, h, params)`` that depend on the strains of ``(φ, R)``
+    and on ``params`` (a pytree of arrays), through :func:`jaxbeam.strain_map.strain_pullback`.
+
+    ``stress`` must be the gradient of a strain energy density (a symmetric stress increment),
+    as the elastic (``h C(ε−ε₀)``, ``h K(κ−κ₀)``) and Kelvin–Voigt stresses are: reverse mode uses
+    it. Its derivative along the configuration is the closed-form tangent stiffness
+    (:func:`jaxbeam.strain_map.strain_pullback_tangent`, geometric terms included; rotation
+    tangents ``dR`` are read as ``R hat(vee(Rᵀ dR))``, as :func:`jaxbeam.lie.log_so3` does), and
+    reverse mode applies its transpose by the same formula plus a cross product (instead of
+    transposing the formula's expression), so a Newton Jacobian or a gradient through a rollout
+    evaluates a short first-order formula instead of differentiating the strain map's log/exp
+    maps. Derivatives along ``h`` and ``params`` (design variables) are automatic, and only
+    computed when asked for. Second derivatives work in any nesting of forward and reverse
+    mode."""
+    return _pullback_forces(stress, phi, R, h, params)
+
+
+def _pullback_forces_jvp(stress, primals, tangents):
+    phi, R, h, params = primals
+    dphi, dR, dh, dparams = tangents
+    g = strain_geometry(phi, R, h)
+    nu, mu = stress(g.eps, g.kappa, h, params)
+    gp, gt = strain_pullback(g, nu, mu)
+    tp, tt = jnp.zeros_like(gp), jnp.zeros_like(gt)
+    if not (_is_zero(dphi) and _is_zero(dR)):
+        alpha = None if _is_zero(dR) else vee(jnp.einsum("nji,njk->nik", R, dR))
+        # a missing half is written as zero times the other, so that both are linear in the tangents
+        dphi = 0.0 * alpha if _is_zero(dphi) else dphi
+        alpha = 0.0 * dphi if alpha is None else alpha
+        tp, tt = _apply_stiffness(stress, (g, nu, mu, -gt, h, params), (dphi, alpha))
+    # design variables (h, params): automatic derivatives of the forces at the fixed configuration
+    leaves, tdef = jax.tree.flatten((h, params))
+    dleaves = tdef.flatten_up_to((dh, dparams))
+    live = [i for i, d in enumerate(dleaves) if not _is_zero(d)]
+    if live:
+        def at(*xs):
+            ls = list(leaves)
+            for i, x in zip(live, xs):
+                ls[i] = x
+            hh, pp = jax.tree.unflatten(tdef, ls)
+            return _pullback_forces(stress, phi, R, hh, pp)
+
+        _, (ap, at_) = jax.jvp(at, tuple(leaves[i] for i in live), tuple(dleaves[i] for i in live))
+        tp, tt = tp + ap, tt + at_
+    return (-gp, -gt), (tp, tt)
+
+
+pullback_forces.defjvp(_pullback_forces_jvp, symbolic_zeros=True)
+
+
+def _stiffness(stress, res, t):
+    """The tangent stiffness ``K`` applied to ``t = (δφ, α)`` (the forces' derivative)."""
+    g, nu, mu, _, h, params = res
+    inc = lambda de, dk: jax.jvp(lambda e, k: stress(e, k, h, params), (g.eps, g.kappa), (de, dk))[1]
+    kp, kt = strain_pullback_tangent(g, nu, mu, *t, inc)
+    return -kp, -kt
+
+
+def _stiffness_transpose(stress, res, c):
+    """``Kᵀ c = K c − (0, τ × c_τ)``. For forces that are minus a right-trivialised gradient the
+    stiffness is the symmetric Hessian plus, on each node's rotation block, the antisymmetric part
+    ``−½ hat(τ)`` of the second derivative along ``R exp(α) exp(β)`` (the stress increment must be
+    symmetric, as that of a strain energy is), so the transpose costs one more stiffness product."""
+    kp, kt = _stiffness(stress, res, c)
+    return kp, kt - jnp.cross(res[3], c[1])
+
+
+def _apply_solve(stress, res, t):
+    """``K t``, through ``lax.custom_linear_solve`` so that reverse mode applies ``Kᵀ`` by the
+    formula above rather than transposing ``K``'s expression (JAX's transpose of its cross
+    products and slices costs more than ``K`` itself).
+
+    The system is ``[[I, 0], [−K, I]] (x₁, x₂) = (t, 0)``, whose solution is ``x₂ = K t``. ``K``
+    sits in the matrix as well as in the solve, so JAX's derivative of a transposed solve with
+    respect to the residuals (forward over reverse mode) is that of the matrix, which it
+    differentiates: correct, where with the identity as the matrix it would silently drop them."""
+    K = lambda v: _stiffness(stress, res, v)
+    add = lambda a, b: jax.tree.map(jnp.add, a, b)
+    def matvec(x):
+        k = K(x[0])
+        # a zero multiple of K in every part: JAX's derivative of the solve along the residuals
+        # (e.g. of a Newton Jacobian built by jvps) then gives every part of its right-hand side a
+        # linear term, where a part of K with no dependence on them (the translational part of a
+        # bending-only stress) would leave a constant zero, which the transpose rule refuses
+        m = 0.0 * (k[0] + k[1])
+        return (x[0][0] + m, x[0][1] + m), (x[1][0] - k[0] + m, x[1][1] - k[1] + m)
+
+    solve = lambda _, b: (b[0], add(b[1], K(b[0])))
+    transpose_solve = lambda _, c: (add(c[0], _stiffness_transpose(stress, res, c[1])), c[1])
+    # The solve's transpose rule needs every part of the right-hand side to be linear (unknown in
+    # partial evaluation): a half that is a known (hence zero) tangent, e.g. a zero that JAX
+    # instantiated, is tied to the other half by a zero multiple of it, and so is the zero block.
+    t = (t[0] + 0.0 * t[1], t[1] + 0.0 * t[0])
+    zero = jax.tree.map(lambda x: 0.0 * x, t)
+    return jax.lax.custom_linear_solve(matvec, (t, zero), solve, transpose_solve=transpose_solve)[1]
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _apply_stiffness(stress, res, t):
+    """``K t`` (:func:`_apply_solve`) with its derivative written out: ``K dt`` again, plus the
+    automatic derivative of ``K``'s formula along the residuals. JAX's own rule for the solve
+    would do the same but leaves constant zeros in the right-hand side where ``t`` does not
+    depend on what is differentiated (reverse over forward mode), which its transpose refuses."""
+    return _apply_solve(stress, res, t)
+
+
+def _apply_stiffness_jvp(stress, primals, tangents):
+    res, t = primals
+    dres, dt = tangents
+    out = _apply_solve(stress, res, t)
+    tan = jax.tree.map(jnp.zeros_like, out)
+    dt = list(dt)
+    live = [d for d in dt if not _is_zero(d)]
+    if live:  # a missing half as zero times the other (the solve's right-hand side must be linear)
+        dt = [0.0 * live[0] if _is_zero(d) else d for d in dt]
+        tan = _apply_stiffness(stress, res, tuple(dt))
+    leaves, tdef = jax.tree.flatten(res)
+    dleaves = tdef.flatten_up_to(dres)
+    if not all(_is_zero(d) for d in dleaves):
+        dleaves = [jnp.zeros_like(x) if _is_zero(d) else d for x, d in zip(leaves, dleaves)]
+        _, dk = jax.jvp(lambda r: _stiffness(stress, r, t), (res,), (jax.tree.unflatten(tdef, dleaves),))
+        tan = jax.tree.map(jnp.add, tan, dk)
+    return out, tan
+
+
+_apply_stiffness.defjvp(_apply_stiffness_jvp, symbolic_zeros=True)
+
+
+def _is_zero(t):
+    return isinstance(t, jax.custom_derivatives.SymbolicZero)
 
 
 def magnetic_forces(rod: Rod, field, phi, R, t):
@@ -140,11 +296,10 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None):
     f, tau = jnp.zeros_like(phi), jnp.zeros_like(phi)
     rod = scene.rod
     if scene.damping is not None:
-        g = strain_geometry(phi, R, rod.h)
         eps_p, kap_p = element_strains(phi_prev, R_prev, rod.h) if prev_strains is None else prev_strains
-        hh = rod.h[:, None] / dt
-        gp, gt = strain_pullback(g, hh * scene.damping.F * (g.eps - eps_p), hh * scene.damping.G * (g.kappa - kap_p))
-        f, tau = f - gp, tau - gt
+        F, G = scene.damping.F, scene.damping.G
+        fk, tk = pullback_forces(_kelvin_voigt_stress, phi, R, rod.h, (F, G, eps_p, kap_p, jnp.asarray(dt, phi.dtype)))
+        f, tau = f + fk, tau + tk
     if scene.drag is not None:
         w = rod.node_weights()
         if not _static_zero(scene.drag.c):

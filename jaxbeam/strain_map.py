@@ -18,7 +18,9 @@ generalised forces:
     c = J_r⁻¹(θ)ᵀ [μ/h + ½ J_r(θ/2)ᵀ (ν × ε)],    g_β = c,    g_α = E (ν × ε) − λ c.
 
 With ``ν = h C(ε − ε₀)``, ``μ = h K(κ − κ₀)`` this is the gradient of the elastic energy, i.e.
-minus the internal forces. Writing it out (instead of differentiating the energy by automatic
+minus the internal forces. :func:`strain_pullback_tangent` differentiates the transpose along
+the configuration, with the stresses' increments: the tangent stiffness, geometric terms included,
+applied to a vector (:func:`jaxbeam.energy.pullback_forces` uses it as the forces' derivative). Writing it out (instead of differentiating the energy by automatic
 differentiation) makes the forces a first-order expression: their linearisation — which every
 gradient through a rollout and every Newton Jacobian needs — is then first-order automatic
 differentiation of a short formula rather than a second derivative of the energy, with
@@ -32,9 +34,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .lie import _coeffs, _inv_coeff, exp_so3, log_so3
+from .lie import _coeffs, _inv_coeff, _small, exp_so3, log_so3
 
-__all__ = ["StrainGeometry", "strain_geometry", "strain_pushforward", "strain_pullback"]
+__all__ = ["StrainGeometry", "strain_geometry", "strain_pushforward", "strain_pullback", "strain_pullback_tangent"]
 
 _vexp = jax.vmap(exp_so3)
 _vlog = jax.vmap(log_so3)
@@ -84,6 +86,50 @@ def _jr_inv(x, v, transpose=False):
     return v + (-0.5 if transpose else 0.5) * xv + d * jnp.cross(x, xv)
 
 
+def _hat(x):
+    """Skew matrices of rows ``x`` (n, 3) → (n, 3, 3)."""
+    z = jnp.zeros_like(x[:, 0])
+    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+    return jnp.stack([jnp.stack([z, -x2, x1], -1), jnp.stack([x2, z, -x0], -1), jnp.stack([-x1, x0, z], -1)], -2)
+
+
+def _mv(H, v):
+    """Rows ``H_n v_n`` of (n, 3, 3) matrices and (n, 3) vectors."""
+    return jnp.einsum("nij,nj->ni", H, v)
+
+
+def _djr_t(x, X, dx, v, V):
+    """Derivative of ``J_r(x)ᵀ v = v + b x×v + c x×(x×v)`` along a tangent ``dx`` at fixed ``v``
+    (rows; ``X = hat(x)``, ``V = hat(v)`` precomputed), with ``b' = (a − 2b)/(2t²)``,
+    ``c' = (b − 3c)/(2t²)`` the derivatives of the coefficients with respect to ``t² = |x|²``
+    (series below the threshold of :func:`jaxbeam.lie._coeffs`)."""
+    t2 = _t2(x)
+    a, b, c = _coeffs(t2)
+    small = t2 < _small(t2.dtype)
+    t2s = jnp.where(small, jnp.ones_like(t2), t2)
+    db = jnp.where(small, -1.0 / 24 + t2 / 360 - t2 * t2 / 13440, (a - 2 * b) / (2 * t2s))
+    dc = jnp.where(small, -1.0 / 120 + t2 / 2520 - t2 * t2 / 120960, (b - 3 * c) / (2 * t2s))
+    xv = jnp.cross(x, v)
+    xxv = jnp.cross(x, xv)
+    s = 2 * jnp.sum(x * dx, -1, keepdims=True)
+    # dx×v = −V dx,  dx×(x×v) = −hat(x×v) dx,  x×(dx×v) = −X V dx
+    return s * (db * xv + dc * xxv) - b * _mv(V, dx) - c * (_mv(_hat(xv), dx) + _mv(X, _mv(V, dx)))
+
+
+def _jr_lin(x, X, v, transpose=False):
+    """``J_r(x) v`` (or ``J_r(x)ᵀ v``) for a tangent ``v``, with ``X = hat(x)``."""
+    _, b, c = _coeffs(_t2(x))
+    xv = _mv(X, v)
+    return v + (b if transpose else -b) * xv + c * _mv(X, xv)
+
+
+def _jr_inv_lin(x, X, v, transpose=False):
+    """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for a tangent ``v``, with ``X = hat(x)``."""
+    d = _inv_coeff(_t2(x))
+    xv = _mv(X, v)
+    return v + (-0.5 if transpose else 0.5) * xv + d * _mv(X, xv)
+
+
 def _to_nodes(ga, gb):
     z = jnp.zeros_like(ga[:1])
     return jnp.concatenate([ga, z]) + jnp.concatenate([z, gb])
@@ -113,3 +159,42 @@ def strain_pullback(g: StrainGeometry, nu, mu):
     ga = jnp.einsum("nij,nj->ni", g.E, u) - jnp.einsum("nij,nj->ni", g.lam, c)
     f = jnp.einsum("nij,nj->ni", g.Rm, nu) / hh
     return _to_nodes(-f, f), _to_nodes(ga, c)
+
+
+def strain_pullback_tangent(g: StrainGeometry, nu, mu, dphi, dth, stress_increment):
+    """Derivative of :func:`strain_pullback` ``(g(q), ν(q), μ(q))`` along nodal increments ``dphi``
+    (spatial) and ``dth`` (right-trivialised), (N+1, 3): the tangent stiffness of the forces of
+    stresses that depend on the strains, applied to a vector, geometric terms included.
+    ``stress_increment(δε, δκ) -> (δν, δμ)`` gives the stress increments of strain increments.
+
+    With ``w``, ``δθ = J_r⁻¹(θ) w``, ``ζ = ½ J_r(θ/2) δθ``, ``γ = Eᵀα + ζ`` of
+    :func:`strain_pushforward` (``δλ = λ hat(w)``, ``δE = E hat(ζ)``, ``δR_m = R_m hat(γ)``):
+
+        δu = δν × ε + ν × δε,
+        δc = J_r⁻ᵀ(θ) [δμ/h + ½ δ(J_r(θ/2)ᵀ) u + ½ J_r(θ/2)ᵀ δu − δ(J_r(θ)ᵀ) c],
+        δg_β = δc,   δg_α = E (ζ × u + δu) − λ (w × c + δc),   δg_φb = −δg_φa = R_m (γ × ν + δν)/h,
+
+    using ``δ(A⁻ᵀ) = −A⁻ᵀ δ(Aᵀ) A⁻ᵀ``, so only the derivatives of ``J_r``'s coefficients appear
+    (:func:`_djr_t`), never that of ``J_r⁻¹``'s, whose series cancels badly near 0."""
+    hh = g.h[:, None]
+    half = 0.5 * g.theta
+    T, Th = _hat(g.theta), _hat(half)
+    alpha, beta = dth[:-1], dth[1:]
+    # pushforward
+    w = beta - jnp.einsum("nji,nj->ni", g.lam, alpha)
+    dtheta = _jr_inv_lin(g.theta, T, w)
+    zeta = 0.5 * _jr_lin(half, Th, dtheta)
+    gamma = jnp.einsum("nji,nj->ni", g.E, alpha) + zeta
+    dd = (dphi[1:] - dphi[:-1]) / hh
+    de = _mv(_hat(g.eps), gamma) + jnp.einsum("nji,nj->ni", g.Rm, dd)
+    dnu, dmu = stress_increment(de, dtheta / hh)
+    # pullback at the configuration, and its derivative (a×δ = hat(a) δ, δ×a = −hat(a) δ)
+    u = jnp.cross(nu, g.eps)
+    c = _jr_inv(g.theta, mu / hh + 0.5 * _jr(half, u, True), True)
+    U, Cc, Nu = _hat(u), _hat(c), _hat(nu)
+    du = _mv(Nu, de) - _mv(_hat(g.eps), dnu)
+    ds = dmu / hh + 0.5 * (_djr_t(half, Th, 0.5 * dtheta, u, U) + _jr_lin(half, Th, du, True)) - _djr_t(g.theta, T, dtheta, c, Cc)
+    dc = _jr_inv_lin(g.theta, T, ds, True)
+    dga = jnp.einsum("nij,nj->ni", g.E, du - _mv(U, zeta)) - jnp.einsum("nij,nj->ni", g.lam, dc - _mv(Cc, w))
+    df = jnp.einsum("nij,nj->ni", g.Rm, dnu - _mv(Nu, gamma)) / hh
+    return _to_nodes(-df, df), _to_nodes(dga, dc)

@@ -11,12 +11,23 @@ import numpy as np
 import pytest
 
 from helpers import DESIGN_P0, design_scene
-from jaxbeam.energy import applied_forces, dissipative_forces, load_forces, potential_energy
+from jaxbeam.energy import (
+    _bending_stress,
+    _elastic_stress,
+    applied_forces,
+    dissipative_forces,
+    elastic_energy,
+    elastic_forces,
+    load_forces,
+    potential_energy,
+    pullback_forces,
+)
 from jaxbeam.integrators._common import kv_force
 from jaxbeam.integrators.explicit import _cayley_jacobian, _cayley_residual
 from jaxbeam.lie import exp_so3, log_so3
 from jaxbeam.rod import element_strains
-from jaxbeam.strain_map import strain_geometry, strain_pullback, strain_pushforward
+from jaxbeam import CircularSection, Material, Rod
+from jaxbeam.strain_map import strain_geometry, strain_pullback, strain_pullback_tangent, strain_pushforward
 
 _vexp = jax.vmap(exp_so3)
 
@@ -130,3 +141,103 @@ def test_cayley_jacobian_equals_automatic_jacobian():
     a, J = jnp.array([0.1, 0.2, -0.3]), jnp.array([2.0, 1.0, 1.5])
     for f in (jnp.zeros(3), jnp.array([1e-9, 0.0, 2e-9]), jnp.array([0.3, -0.2, 0.5]), jnp.array([4.0, 1.0, -3.0])):
         np.testing.assert_allclose(_cayley_jacobian(f, (a, J)), jax.jacfwd(_cayley_residual)(f, (a, J)), atol=1e-14)
+
+
+def _bent_config(n, scale):
+    phi, R = _config(jax.random.PRNGKey(1), n, scale)
+    if scale == SCALES[-1]:  # one element close to a half turn
+        R = R.at[3].set(R[2] @ exp_so3(jnp.array([0.0, 0.95 * np.pi, 0.0])))
+        R = R.at[4:].set(R[3] @ R[2].T @ R[4:])
+    return phi, R
+
+
+def _design_rod(n):
+    k = jax.random.split(jax.random.PRNGKey(7), 4)
+    rod = Rod.straight(0.06, n, CircularSection(5e-4), Material(E=3e6, nu=0.5, rho=1e3))
+    return rod.with_(C=rod.C * (1 + 0.3 * jax.random.uniform(k[0], (n, 3))),
+                     K=rod.K * (1 + 0.3 * jax.random.uniform(k[1], (n, 3))),
+                     eps0=rod.eps0 + 0.05 * jax.random.normal(k[2], (n, 3)),
+                     kappa0=rod.kappa0 + 3.0 * jax.random.normal(k[3], (n, 3)))
+
+
+@pytest.mark.parametrize("stretch", [True, False])
+@pytest.mark.parametrize("scale", SCALES)
+def test_tangent_stiffness_equals_energy_second_derivative(scale, stretch):
+    """The closed-form tangent stiffness (the forces' jvp) and its automatic transpose (their vjp)
+    against the energy's automatic second derivative along right rotation increments, from the
+    straight rod (series branches) to an element turned by 0.95π, with and without stretch."""
+    n = 6
+    phi, R = _bent_config(n, scale)
+    rod = _design_rod(n).with_(h=jnp.linspace(0.008, 0.012, n))
+    k = jax.random.split(jax.random.PRNGKey(2), 4)
+    dphi, dth = jax.random.normal(k[0], (n + 1, 3)), jax.random.normal(k[1], (n + 1, 3))
+    cp, ct = jax.random.normal(k[2], (n + 1, 3)), jax.random.normal(k[3], (n + 1, 3))
+    forces = lambda p, th: elastic_forces(rod, p, R @ _vexp(th), stretch)
+    # minus the right-trivialised gradient at (p, R exp(th)): the increment is taken at zero there
+    minus_grad = lambda p, th: jax.tree.map(jnp.negative, _perturbed_grad(
+        lambda p_, r: elastic_energy(rod, p_, r, stretch), p, R @ _vexp(th)))
+    z = jnp.zeros_like(phi)
+    got = jax.jit(lambda: jax.jvp(forces, (phi, z), (dphi, dth))[1])()
+    ref = jax.jit(lambda: jax.jvp(minus_grad, (phi, z), (dphi, dth))[1])()
+    got_t = jax.jit(lambda: jax.vjp(forces, phi, z)[1]((cp, ct)))()
+    ref_t = jax.jit(lambda: jax.vjp(minus_grad, phi, z)[1]((cp, ct)))()
+    for a, b in zip(got + got_t, ref + ref_t):
+        scale_b = float(jnp.max(jnp.abs(b)))
+        assert scale_b > 0 or not stretch
+        np.testing.assert_allclose(a, b, atol=1e-11 * max(scale_b, float(jnp.max(jnp.abs(jnp.stack(ref))))))
+
+
+def test_strain_pullback_tangent_with_nonlinear_stress():
+    """``strain_pullback_tangent`` with a stress that is not linear in the strains (so the stress
+    increment is not the stress formula itself) against automatic differentiation."""
+    n = 5
+    phi, R = _bent_config(n, 0.7)
+    h = jnp.linspace(0.008, 0.012, n)
+    stress = lambda e, k: (h[:, None] * jnp.sinh(e), h[:, None] * (k + 0.1 * k ** 3))
+
+    def pulled(p, th):
+        g = strain_geometry(p, R @ _vexp(th), h)
+        return strain_pullback(g, *stress(g.eps, g.kappa))
+
+    k = jax.random.split(jax.random.PRNGKey(4), 2)
+    dphi, dth = jax.random.normal(k[0], (n + 1, 3)), jax.random.normal(k[1], (n + 1, 3))
+    ref = jax.jvp(pulled, (phi, jnp.zeros_like(phi)), (dphi, dth))[1]
+    g = strain_geometry(phi, R, h)
+    inc = lambda de, dk: jax.jvp(stress, (g.eps, g.kappa), (de, dk))[1]
+    got = strain_pullback_tangent(g, *stress(g.eps, g.kappa), dphi, dth, inc)
+    for a, b in zip(got, ref):
+        np.testing.assert_allclose(a, b, atol=1e-12 * float(jnp.max(jnp.abs(b))))
+
+
+def test_tangent_stiffness_design_derivatives_and_second_order():
+    """Derivatives of the forces along the design variables (C, K, rest strains, h) in forward and
+    reverse mode, second derivatives in both nestings (reverse over forward and forward over
+    reverse), and vmap of grad, all against the same computations on the formula without the
+    custom rule."""
+    n = 5
+    phi, R = _bent_config(n, 0.7)
+    rod = _design_rod(n)
+    for stress in (_elastic_stress, _bending_stress):
+        custom = lambda p, th, h, prm: pullback_forces(stress, p, R @ _vexp(th), h, prm)
+        reference = lambda p, th, h, prm: pullback_forces.fun(stress, p, R @ _vexp(th), h, prm)
+        args = (phi, jnp.zeros_like(phi), rod.h, (rod.C, rod.K, rod.eps0, rod.kappa0))
+        leaves, tdef = jax.tree.flatten(args)
+        keys = jax.random.split(jax.random.PRNGKey(9), len(leaves))
+        tans = jax.tree.unflatten(tdef, [jax.random.normal(k_, x.shape) * jnp.abs(x).mean() for k_, x in zip(keys, leaves)])
+        scalar = lambda f: lambda *a: jnp.sum(jnp.sin(1e3 * f(*a)[0])) + jnp.sum(jnp.cos(1e3 * f(*a)[1]))
+        grad = lambda f: jax.grad(scalar(f), argnums=(0, 1, 2, 3))
+        checks = [
+            (lambda f: jax.jvp(f, args, tans)[1]),
+            (lambda f: grad(f)(*args)),
+            # Hessian-vector products: forward over reverse, and reverse over forward
+            (lambda f: jax.jvp(grad(f), args, tans)[1]),
+            (lambda f: jax.grad(lambda *a: jax.jvp(scalar(f), a, tans)[1], argnums=(0, 1, 2, 3))(*args)),
+            (lambda f: jax.vmap(jax.grad(scalar(f), argnums=(0, 3)), in_axes=(0, None, None, None))(
+                jnp.stack([phi, 1.001 * phi]), *args[1:])),
+        ]
+        if stress is _bending_stress:  # second order once is enough (it costs 10 s a nesting to compile)
+            checks = checks[:2] + checks[4:]
+        for check in checks:
+            a, b = jax.jit(lambda: check(custom))(), jax.jit(lambda: check(reference))()
+            for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+                np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-10 * float(jnp.max(jnp.abs(y))) + 1e-300)
