@@ -7,9 +7,10 @@ written out in closed form (the elastic and Kelvin–Voigt ones through the tran
 strain map, :mod:`jaxbeam.strain_map`, in :func:`pullback_forces`), and so are the elastic and
 Kelvin–Voigt forces' derivatives — the tangent stiffness and its transpose, which every Newton
 Jacobian and every gradient through a rollout applies; tests check the forces against the
-automatic gradient of the energies and the stiffness against their second derivatives. The magnetic torque ``μ × Rᵀb``
-and force ``(∂φb)ᵀRμ`` follow from the energy with the correct sign (the seed's (2.43)/(3.1)
-print the couple with the opposite sign; its power balance (3.6) has it right).
+automatic gradient of the energies and the stiffness against their second derivatives. The
+magnetic torque ``μ × Rᵀb`` and force ``(∂φb)ᵀRμ`` follow from the energy with the correct sign
+(the seed's (2.43)/(3.1) print the couple with the opposite sign; its power balance (3.6) has it
+right).
 """
 
 from __future__ import annotations

@@ -19,8 +19,9 @@ generalised forces:
 
 With ``ν = h C(ε − ε₀)``, ``μ = h K(κ − κ₀)`` this is the gradient of the elastic energy, i.e.
 minus the internal forces. :func:`strain_pullback_tangent` differentiates the transpose along
-the configuration, with the stresses' increments: the tangent stiffness, geometric terms included,
-applied to a vector (:func:`jaxbeam.energy.pullback_forces` uses it as the forces' derivative). Writing it out (instead of differentiating the energy by automatic
+the configuration, with the stresses' increments: the tangent stiffness, geometric terms
+included, applied to a vector (:func:`jaxbeam.energy.pullback_forces` uses it as the forces'
+derivative). Writing it out (instead of differentiating the energy by automatic
 differentiation) makes the forces a first-order expression: their linearisation — which every
 gradient through a rollout and every Newton Jacobian needs — is then first-order automatic
 differentiation of a short formula rather than a second derivative of the energy, with

@@ -163,7 +163,7 @@ def _design_rod(n):
 @pytest.mark.parametrize("stretch", [True, False])
 @pytest.mark.parametrize("scale", SCALES)
 def test_tangent_stiffness_equals_energy_second_derivative(scale, stretch):
-    """The closed-form tangent stiffness (the forces' jvp) and its automatic transpose (their vjp)
+    """The closed-form tangent stiffness (the forces' jvp) and its transpose by formula (their vjp)
     against the energy's automatic second derivative along right rotation increments, from the
     straight rod (series branches) to an element turned by 0.95π, with and without stretch."""
     n = 6
