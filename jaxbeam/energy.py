@@ -141,10 +141,8 @@ def _pullback_forces_jvp(stress, primals, tangents):
     gp, gt = strain_pullback(g, nu, mu)
     tp, tt = jnp.zeros_like(gp), jnp.zeros_like(gt)
     if not (_is_zero(dphi) and _is_zero(dR)):
-        alpha = None if _is_zero(dR) else vee(jnp.einsum("nji,njk->nik", R, dR))
-        # a missing half is written as zero times the other, so that both are linear in the tangents
-        dphi = 0.0 * alpha if _is_zero(dphi) else dphi
-        alpha = 0.0 * dphi if alpha is None else alpha
+        dphi = jnp.zeros_like(phi) if _is_zero(dphi) else dphi
+        alpha = jnp.zeros_like(phi) if _is_zero(dR) else vee(jnp.einsum("nji,njk->nik", R, dR))
         tp, tt = _apply_stiffness(stress, (g, nu, mu, -gt, h, params), (dphi, alpha))
     # design variables (h, params): automatic derivatives of the forces at the fixed configuration
     leaves, tdef = jax.tree.flatten((h, params))
@@ -227,11 +225,8 @@ def _apply_stiffness_jvp(stress, primals, tangents):
     dres, dt = tangents
     out = _apply_solve(stress, res, t)
     tan = jax.tree.map(jnp.zeros_like, out)
-    dt = list(dt)
-    live = [d for d in dt if not _is_zero(d)]
-    if live:  # a missing half as zero times the other (the solve's right-hand side must be linear)
-        dt = [0.0 * live[0] if _is_zero(d) else d for d in dt]
-        tan = _apply_stiffness(stress, res, tuple(dt))
+    if not all(_is_zero(d) for d in dt):  # (_apply_solve ties a zero half to the other)
+        tan = _apply_stiffness(stress, res, tuple(jnp.zeros_like(x) if _is_zero(d) else d for x, d in zip(t, dt)))
     leaves, tdef = jax.tree.flatten(res)
     dleaves = tdef.flatten_up_to(dres)
     if not all(_is_zero(d) for d in dleaves):

@@ -35,7 +35,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .lie import _coeffs, _inv_coeff, _small, exp_so3, log_so3
+from .lie import _coeffs, _inv_coeff, _small, exp_so3, hat, log_so3
 
 __all__ = ["StrainGeometry", "strain_geometry", "strain_pushforward", "strain_pullback", "strain_pullback_tangent"]
 
@@ -73,25 +73,22 @@ def _t2(x):
     return jnp.sum(x * x, -1, keepdims=True)
 
 
-def _jr(x, v, transpose=False):
-    """``J_r(x) v`` (or ``J_r(x)ᵀ v``) for rows of ``x``, ``v`` (n, 3)."""
+def _jr(x, v, transpose=False, X=None):
+    """``J_r(x) v`` (or ``J_r(x)ᵀ v``) for rows of ``x``, ``v`` (n, 3). With ``X = hat(x)``
+    precomputed the cross products are matrix products with it (the stiffness applies these maps
+    to tangents: 18 at once in a vmapped Newton Jacobian, where that ran 1.25× faster than
+    ``jnp.cross``)."""
     _, b, c = _coeffs(_t2(x))
-    xv = jnp.cross(x, v)
-    return v + (b if transpose else -b) * xv + c * jnp.cross(x, xv)
+    xv = jnp.cross(x, v) if X is None else _mv(X, v)
+    return v + (b if transpose else -b) * xv + c * (jnp.cross(x, xv) if X is None else _mv(X, xv))
 
 
-def _jr_inv(x, v, transpose=False):
-    """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for rows of ``x``, ``v`` (n, 3)."""
+def _jr_inv(x, v, transpose=False, X=None):
+    """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for rows of ``x``, ``v`` (n, 3); ``X`` as
+    in :func:`_jr`."""
     d = _inv_coeff(_t2(x))
-    xv = jnp.cross(x, v)
-    return v + (-0.5 if transpose else 0.5) * xv + d * jnp.cross(x, xv)
-
-
-def _hat(x):
-    """Skew matrices of rows ``x`` (n, 3) → (n, 3, 3)."""
-    z = jnp.zeros_like(x[:, 0])
-    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
-    return jnp.stack([jnp.stack([z, -x2, x1], -1), jnp.stack([x2, z, -x0], -1), jnp.stack([-x1, x0, z], -1)], -2)
+    xv = jnp.cross(x, v) if X is None else _mv(X, v)
+    return v + (-0.5 if transpose else 0.5) * xv + d * (jnp.cross(x, xv) if X is None else _mv(X, xv))
 
 
 def _mv(H, v):
@@ -114,21 +111,7 @@ def _djr_t(x, X, dx, v, V):
     xxv = jnp.cross(x, xv)
     s = 2 * jnp.sum(x * dx, -1, keepdims=True)
     # dx×v = −V dx,  dx×(x×v) = −hat(x×v) dx,  x×(dx×v) = −X V dx
-    return s * (db * xv + dc * xxv) - b * _mv(V, dx) - c * (_mv(_hat(xv), dx) + _mv(X, _mv(V, dx)))
-
-
-def _jr_lin(x, X, v, transpose=False):
-    """``J_r(x) v`` (or ``J_r(x)ᵀ v``) for a tangent ``v``, with ``X = hat(x)``."""
-    _, b, c = _coeffs(_t2(x))
-    xv = _mv(X, v)
-    return v + (b if transpose else -b) * xv + c * _mv(X, xv)
-
-
-def _jr_inv_lin(x, X, v, transpose=False):
-    """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for a tangent ``v``, with ``X = hat(x)``."""
-    d = _inv_coeff(_t2(x))
-    xv = _mv(X, v)
-    return v + (-0.5 if transpose else 0.5) * xv + d * _mv(X, xv)
+    return s * (db * xv + dc * xxv) - b * _mv(V, dx) - c * (_mv(hat(xv), dx) + _mv(X, _mv(V, dx)))
 
 
 def _to_nodes(ga, gb):
@@ -179,23 +162,23 @@ def strain_pullback_tangent(g: StrainGeometry, nu, mu, dphi, dth, stress_increme
     (:func:`_djr_t`), never that of ``J_r⁻¹``'s, whose series cancels badly near 0."""
     hh = g.h[:, None]
     half = 0.5 * g.theta
-    T, Th = _hat(g.theta), _hat(half)
+    T, Th, Eps = hat(g.theta), hat(half), hat(g.eps)
     alpha, beta = dth[:-1], dth[1:]
     # pushforward
     w = beta - jnp.einsum("nji,nj->ni", g.lam, alpha)
-    dtheta = _jr_inv_lin(g.theta, T, w)
-    zeta = 0.5 * _jr_lin(half, Th, dtheta)
+    dtheta = _jr_inv(g.theta, w, X=T)
+    zeta = 0.5 * _jr(half, dtheta, X=Th)
     gamma = jnp.einsum("nji,nj->ni", g.E, alpha) + zeta
     dd = (dphi[1:] - dphi[:-1]) / hh
-    de = _mv(_hat(g.eps), gamma) + jnp.einsum("nji,nj->ni", g.Rm, dd)
+    de = _mv(Eps, gamma) + jnp.einsum("nji,nj->ni", g.Rm, dd)
     dnu, dmu = stress_increment(de, dtheta / hh)
     # pullback at the configuration, and its derivative (a×δ = hat(a) δ, δ×a = −hat(a) δ)
     u = jnp.cross(nu, g.eps)
     c = _jr_inv(g.theta, mu / hh + 0.5 * _jr(half, u, True), True)
-    U, Cc, Nu = _hat(u), _hat(c), _hat(nu)
-    du = _mv(Nu, de) - _mv(_hat(g.eps), dnu)
-    ds = dmu / hh + 0.5 * (_djr_t(half, Th, 0.5 * dtheta, u, U) + _jr_lin(half, Th, du, True)) - _djr_t(g.theta, T, dtheta, c, Cc)
-    dc = _jr_inv_lin(g.theta, T, ds, True)
+    U, Cc, Nu = hat(u), hat(c), hat(nu)
+    du = _mv(Nu, de) - _mv(Eps, dnu)
+    ds = dmu / hh + 0.5 * (_djr_t(half, Th, 0.5 * dtheta, u, U) + _jr(half, du, True, X=Th)) - _djr_t(g.theta, T, dtheta, c, Cc)
+    dc = _jr_inv(g.theta, ds, True, X=T)
     dga = jnp.einsum("nij,nj->ni", g.E, du - _mv(U, zeta)) - jnp.einsum("nij,nj->ni", g.lam, dc - _mv(Cc, w))
     df = jnp.einsum("nij,nj->ni", g.Rm, dnu - _mv(Nu, gamma)) / hh
     return _to_nodes(-df, df), _to_nodes(dga, dc)
