@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from ._checks import check_finite, check_rotations
-from .lie import vee
+from .lie import mtv, mv, vee
 
 __all__ = [
     "AbstractBoundary",
@@ -212,7 +212,7 @@ class DistributedForce(AbstractLoad):
 
     def nodal(self, phi, R, t, weights):
         f = jnp.broadcast_to(jnp.asarray(self.f, phi.dtype), phi.shape) * _scale(self.scale, t, phi.dtype)
-        f = jnp.einsum("nij,nj->ni", R, f) if self.follower else f
+        f = mv(R, f) if self.follower else f
         return f * weights[:, None], jnp.zeros_like(phi)
 
 
@@ -228,5 +228,5 @@ class DistributedTorque(AbstractLoad):
 
     def nodal(self, phi, R, t, weights):
         tau = jnp.broadcast_to(jnp.asarray(self.tau, phi.dtype), phi.shape) * _scale(self.scale, t, phi.dtype)
-        tau = tau if self.follower else jnp.einsum("nji,nj->ni", R, tau)
+        tau = tau if self.follower else mtv(R, tau)
         return jnp.zeros_like(phi), tau * weights[:, None]

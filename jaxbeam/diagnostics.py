@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from .energy import elastic_energy, gravity_energy, internal_forces, kinetic_energy, magnetic_energy
+from .lie import mv
 from .scene import RodState, Scene
 
 __all__ = [
@@ -52,7 +53,7 @@ def field_power(scene: Scene, state: RodState, t):
         return jnp.zeros((), state.phi.dtype)
     t = jnp.asarray(t, state.phi.dtype)
     db = jax.vmap(lambda x: jax.jvp(lambda s: scene.field(x, s), (t,), (jnp.ones_like(t),))[1])(state.phi)
-    m_space = jnp.einsum("nij,nj->ni", state.R, scene.rod.node_dipole())
+    m_space = mv(state.R, scene.rod.node_dipole())
     return -jnp.sum(db * m_space)
 
 
@@ -77,7 +78,7 @@ def angular_momentum(scene: Scene, state: RodState, origin=None):
     rod = scene.rod
     x = state.phi if origin is None else state.phi - origin
     p = rod.node_mass()[:, None] * state.v
-    spin = jnp.einsum("nij,nj->ni", state.R, rod.node_inertia() * state.omega)
+    spin = mv(state.R, rod.node_inertia() * state.omega)
     return jnp.sum(jnp.cross(x, p) + spin, 0)
 
 

@@ -21,7 +21,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .lie import log_so3, vee
+from .lie import log_so3, mtm, mtv, mv, vee
 from .rod import Rod, element_strains
 from .strain_map import strain_geometry, strain_pullback, strain_pullback_tangent
 
@@ -61,7 +61,7 @@ def gravity_energy(rod: Rod, gravity, phi):
 def magnetic_energy(rod: Rod, field, phi, R, t):
     """−Σ_j b(φ_j, t)ᵀ R_j μ_j with the lumped nodal dipoles μ_j (material frame)."""
     b = jax.vmap(field, in_axes=(0, None))(phi, t)
-    m_space = jnp.einsum("nij,nj->ni", R, rod.node_dipole())
+    m_space = mv(R, rod.node_dipole())
     return -jnp.sum(b * m_space)
 
 
@@ -164,11 +164,12 @@ def _pullback_forces_jvp(stress, primals, tangents):
 pullback_forces.defjvp(_pullback_forces_jvp, symbolic_zeros=True)
 
 
-def _stiffness(stress, res, t):
-    """The tangent stiffness ``K`` applied to ``t = (δφ, α)`` (the forces' derivative)."""
+def _stiffness(stress, res, t, broadcast=False):
+    """The tangent stiffness ``K`` applied to ``t = (δφ, α)`` (the forces' derivative);
+    ``broadcast`` as in :func:`jaxbeam.strain_map.strain_pullback_tangent`."""
     g, nu, mu, _, h, params = res
     inc = lambda de, dk: jax.jvp(lambda e, k: stress(e, k, h, params), (g.eps, g.kappa), (de, dk))[1]
-    kp, kt = strain_pullback_tangent(g, nu, mu, *t, inc)
+    kp, kt = strain_pullback_tangent(g, nu, mu, *t, inc, broadcast=broadcast)
     return -kp, -kt
 
 
@@ -176,8 +177,10 @@ def _stiffness_transpose(stress, res, c):
     """``Kᵀ c = K c − (0, τ × c_τ)``. For forces that are minus a right-trivialised gradient the
     stiffness is the symmetric Hessian plus, on each node's rotation block, the antisymmetric part
     ``−½ hat(τ)`` of the second derivative along ``R exp(α) exp(β)`` (the stress increment must be
-    symmetric, as that of a strain energy is), so the transpose costs one more stiffness product."""
-    kp, kt = _stiffness(stress, res, c)
+    symmetric, as that of a strain energy is), so the transpose costs one more stiffness product.
+    Reverse mode applies it to one cotangent at a time, so its products are the broadcast forms
+    (explicit-step gradient 3–5 % faster than with ``einsum``)."""
+    kp, kt = _stiffness(stress, res, c, broadcast=True)
     return kp, kt - jnp.cross(res[3], c[1])
 
 
@@ -248,8 +251,8 @@ def magnetic_forces(rod: Rod, field, phi, R, t):
     the body torque ``μ × Rᵀb`` of the nodal dipoles."""
     mu = rod.node_dipole()
     b, pull = jax.vjp(lambda p: jax.vmap(field, in_axes=(0, None))(p, t), phi)
-    (f,) = pull(jnp.einsum("nij,nj->ni", R, mu))
-    return f, jnp.cross(mu, jnp.einsum("nji,nj->ni", R, b))
+    (f,) = pull(mv(R, mu))
+    return f, jnp.cross(mu, mtv(R, b))
 
 
 @eqx.filter_jit
@@ -302,7 +305,7 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None):
             f = f - (jnp.broadcast_to(scene.drag.c, w.shape) * w)[:, None] / dt * (phi - phi_prev)
         if not _static_zero(scene.drag.c_rot):  # (a Python 0: no rotational drag, nothing traced)
             cr = (jnp.broadcast_to(scene.drag.c_rot, w.shape) * w)[:, None] / dt
-            tau = tau - cr * jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_prev, R))
+            tau = tau - cr * jax.vmap(log_so3)(mtm(R_prev, R))
     return f, tau
 
 

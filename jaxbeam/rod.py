@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import check_finite, check_nonnegative, check_positive, check_rotations
-from .lie import exp_so3, log_so3
+from .lie import exp_so3, log_so3, mm, mtm, mtv
 
 __all__ = [
     "Rod",
@@ -151,11 +151,11 @@ def element_strains(phi, R, h):
 
     ``λ_j = R_jᵀR_{j+1}``, ``κ_j = log(λ_j)/h_j``; ``ε_j = R_{j+½}ᵀ(φ_{j+1} − φ_j)/h_j`` with the
     geodesic midpoint ``R_{j+½} = R_j exp(½ log λ_j)`` (second order and frame indifferent)."""
-    lam = jnp.einsum("nji,njk->nik", R[:-1], R[1:])
+    lam = mtm(R[:-1], R[1:])
     theta = jax.vmap(log_so3)(lam)
-    Rmid = R[:-1] @ jax.vmap(exp_so3)(0.5 * theta)
+    Rmid = mm(R[:-1], jax.vmap(exp_so3)(0.5 * theta))
     d = (phi[1:] - phi[:-1]) / h[:, None]
-    eps = jnp.einsum("nji,nj->ni", Rmid, d)
+    eps = mtv(Rmid, d)
     return eps, theta / h[:, None]
 
 

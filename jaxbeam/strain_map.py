@@ -35,7 +35,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .lie import _coeffs, _inv_coeff, _small, exp_so3, hat, log_so3
+from .lie import _coeffs, _inv_coeff, _small, exp_so3, hat, log_so3, mm, mtm, mtv
+from .lie import mv as mv_b
 
 __all__ = ["StrainGeometry", "strain_geometry", "strain_pushforward", "strain_pullback", "strain_pullback_tangent"]
 
@@ -60,12 +61,12 @@ class StrainGeometry(eqx.Module):
 def strain_geometry(phi, R, h) -> StrainGeometry:
     """The strain map's per-element quantities at ``(φ, R)``; ``eps``/``kappa`` equal
     :func:`jaxbeam.rod.element_strains`."""
-    lam = jnp.einsum("nji,njk->nik", R[:-1], R[1:])
+    lam = mtm(R[:-1], R[1:])
     theta = _vlog(lam)
     E = _vexp(0.5 * theta)
-    Rm = R[:-1] @ E
+    Rm = mm(R[:-1], E)
     d = (phi[1:] - phi[:-1]) / h[:, None]
-    eps = jnp.einsum("nji,nj->ni", Rm, d)
+    eps = mtv(Rm, d)
     return StrainGeometry(lam, theta, E, Rm, eps, theta / h[:, None], h)
 
 
@@ -73,22 +74,24 @@ def _t2(x):
     return jnp.sum(x * x, -1, keepdims=True)
 
 
-def _jr(x, v, transpose=False, X=None):
+def _jr(x, v, transpose=False, X=None, mv=None):
     """``J_r(x) v`` (or ``J_r(x)ᵀ v``) for rows of ``x``, ``v`` (n, 3). With ``X = hat(x)``
-    precomputed the cross products are matrix products with it (the stiffness applies these maps
-    to tangents: 18 at once in a vmapped Newton Jacobian, where that ran 1.25× faster than
-    ``jnp.cross``)."""
+    precomputed the cross products are matrix products with it, ``mv`` (default ``einsum``; the
+    stiffness applies these maps to tangents: 18 at once in a vmapped Newton Jacobian, where that
+    ran 1.25× faster than ``jnp.cross``)."""
+    mv = mv or _mv
     _, b, c = _coeffs(_t2(x))
-    xv = jnp.cross(x, v) if X is None else _mv(X, v)
-    return v + (b if transpose else -b) * xv + c * (jnp.cross(x, xv) if X is None else _mv(X, xv))
+    xv = jnp.cross(x, v) if X is None else mv(X, v)
+    return v + (b if transpose else -b) * xv + c * (jnp.cross(x, xv) if X is None else mv(X, xv))
 
 
-def _jr_inv(x, v, transpose=False, X=None):
-    """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for rows of ``x``, ``v`` (n, 3); ``X`` as
-    in :func:`_jr`."""
+def _jr_inv(x, v, transpose=False, X=None, mv=None):
+    """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for rows of ``x``, ``v`` (n, 3); ``X``,
+    ``mv`` as in :func:`_jr`."""
+    mv = mv or _mv
     d = _inv_coeff(_t2(x))
-    xv = jnp.cross(x, v) if X is None else _mv(X, v)
-    return v + (-0.5 if transpose else 0.5) * xv + d * (jnp.cross(x, xv) if X is None else _mv(X, xv))
+    xv = jnp.cross(x, v) if X is None else mv(X, v)
+    return v + (-0.5 if transpose else 0.5) * xv + d * (jnp.cross(x, xv) if X is None else mv(X, xv))
 
 
 def _mv(H, v):
@@ -96,7 +99,12 @@ def _mv(H, v):
     return jnp.einsum("nij,nj->ni", H, v)
 
 
-def _djr_t(x, X, dx, v, V):
+def _mtv(H, v):
+    """Rows ``H_nᵀ v_n``."""
+    return jnp.einsum("nji,nj->ni", H, v)
+
+
+def _djr_t(x, X, dx, v, V, mv=_mv):
     """Derivative of ``J_r(x)ᵀ v = v + b x×v + c x×(x×v)`` along a tangent ``dx`` at fixed ``v``
     (rows; ``X = hat(x)``, ``V = hat(v)`` precomputed), with ``b' = (a − 2b)/(2t²)``,
     ``c' = (b − 3c)/(2t²)`` the derivatives of the coefficients with respect to ``t² = |x|²``
@@ -111,7 +119,7 @@ def _djr_t(x, X, dx, v, V):
     xxv = jnp.cross(x, xv)
     s = 2 * jnp.sum(x * dx, -1, keepdims=True)
     # dx×v = −V dx,  dx×(x×v) = −hat(x×v) dx,  x×(dx×v) = −X V dx
-    return s * (db * xv + dc * xxv) - b * _mv(V, dx) - c * (_mv(hat(xv), dx) + _mv(X, _mv(V, dx)))
+    return s * (db * xv + dc * xxv) - b * mv(V, dx) - c * (mv(hat(xv), dx) + mv(X, mv(V, dx)))
 
 
 def _to_nodes(ga, gb):
@@ -145,11 +153,13 @@ def strain_pullback(g: StrainGeometry, nu, mu):
     return _to_nodes(-f, f), _to_nodes(ga, c)
 
 
-def strain_pullback_tangent(g: StrainGeometry, nu, mu, dphi, dth, stress_increment):
+def strain_pullback_tangent(g: StrainGeometry, nu, mu, dphi, dth, stress_increment, broadcast=False):
     """Derivative of :func:`strain_pullback` ``(g(q), ν(q), μ(q))`` along nodal increments ``dphi``
     (spatial) and ``dth`` (right-trivialised), (N+1, 3): the tangent stiffness of the forces of
     stresses that depend on the strains, applied to a vector, geometric terms included.
     ``stress_increment(δε, δκ) -> (δν, δμ)`` gives the stress increments of strain increments.
+    ``broadcast``: form the 3×3 products by broadcasting (:func:`jaxbeam.lie.mv`) rather than
+    ``einsum`` — faster for one tangent, slower (up to 3×) for many vmapped at once.
 
     With ``w``, ``δθ = J_r⁻¹(θ) w``, ``ζ = ½ J_r(θ/2) δθ``, ``γ = Eᵀα + ζ`` of
     :func:`strain_pushforward` (``δλ = λ hat(w)``, ``δE = E hat(ζ)``, ``δR_m = R_m hat(γ)``):
@@ -160,25 +170,27 @@ def strain_pullback_tangent(g: StrainGeometry, nu, mu, dphi, dth, stress_increme
 
     using ``δ(A⁻ᵀ) = −A⁻ᵀ δ(Aᵀ) A⁻ᵀ``, so only the derivatives of ``J_r``'s coefficients appear
     (:func:`_djr_t`), never that of ``J_r⁻¹``'s, whose series cancels badly near 0."""
+    mv, mtv_ = (mv_b, mtv) if broadcast else (_mv, _mtv)
     hh = g.h[:, None]
     half = 0.5 * g.theta
     T, Th, Eps = hat(g.theta), hat(half), hat(g.eps)
     alpha, beta = dth[:-1], dth[1:]
     # pushforward
-    w = beta - jnp.einsum("nji,nj->ni", g.lam, alpha)
-    dtheta = _jr_inv(g.theta, w, X=T)
-    zeta = 0.5 * _jr(half, dtheta, X=Th)
-    gamma = jnp.einsum("nji,nj->ni", g.E, alpha) + zeta
+    w = beta - mtv_(g.lam, alpha)
+    dtheta = _jr_inv(g.theta, w, X=T, mv=mv)
+    zeta = 0.5 * _jr(half, dtheta, X=Th, mv=mv)
+    gamma = mtv_(g.E, alpha) + zeta
     dd = (dphi[1:] - dphi[:-1]) / hh
-    de = _mv(Eps, gamma) + jnp.einsum("nji,nj->ni", g.Rm, dd)
+    de = mv(Eps, gamma) + mtv_(g.Rm, dd)
     dnu, dmu = stress_increment(de, dtheta / hh)
     # pullback at the configuration, and its derivative (a×δ = hat(a) δ, δ×a = −hat(a) δ)
     u = jnp.cross(nu, g.eps)
     c = _jr_inv(g.theta, mu / hh + 0.5 * _jr(half, u, True), True)
     U, Cc, Nu = hat(u), hat(c), hat(nu)
-    du = _mv(Nu, de) - _mv(Eps, dnu)
-    ds = dmu / hh + 0.5 * (_djr_t(half, Th, 0.5 * dtheta, u, U) + _jr(half, du, True, X=Th)) - _djr_t(g.theta, T, dtheta, c, Cc)
-    dc = _jr_inv(g.theta, ds, True, X=T)
-    dga = jnp.einsum("nij,nj->ni", g.E, du - _mv(U, zeta)) - jnp.einsum("nij,nj->ni", g.lam, dc - _mv(Cc, w))
-    df = jnp.einsum("nij,nj->ni", g.Rm, dnu - _mv(Nu, gamma)) / hh
+    du = mv(Nu, de) - mv(Eps, dnu)
+    ds = (dmu / hh + 0.5 * (_djr_t(half, Th, 0.5 * dtheta, u, U, mv) + _jr(half, du, True, X=Th, mv=mv))
+          - _djr_t(g.theta, T, dtheta, c, Cc, mv))
+    dc = _jr_inv(g.theta, ds, True, X=T, mv=mv)
+    dga = mv(g.E, du - mv(U, zeta)) - mv(g.lam, dc - mv(Cc, w))
+    df = mv(g.Rm, dnu - mv(Nu, gamma)) / hh
     return _to_nodes(-df, df), _to_nodes(dga, dc)

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 from jax.ad_checkpoint import checkpoint_name
 
-from ..lie import exp_so3, log_so3
+from ..lie import exp_so3, log_so3, mtm
 from ..scene import RodState
 from ..strain_map import strain_geometry, strain_pullback, strain_pushforward
 
@@ -37,7 +37,7 @@ def prescribe_increment(scene, state, guess, t1, reference):
     phi1, R1 = configuration(state, guess)
     tgt = scene.apply_boundary(RodState(phi1, R1, state.v, state.omega), t1, reference)
     dphi = tgt.phi - state.phi
-    dth = _vlog(jnp.einsum("nji,njk->nik", state.R, tgt.R))
+    dth = _vlog(mtm(state.R, tgt.R))
     pf = jnp.asarray(scene.position_free())[:, None]
     rf = jnp.asarray(scene.rotation_free())[:, None]
     return jnp.concatenate([jnp.where(pf, guess[:, :3], dphi), jnp.where(rf, guess[:, 3:], dth)], -1)

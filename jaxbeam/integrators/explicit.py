@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from ..energy import applied_forces, dissipative_forces
-from ..lie import cayley, hat
+from ..lie import cayley, hat, mm, mtv
 from ..newton import newton_small
 from ..rod import element_strains
 from ..scene import RodState
@@ -106,7 +106,7 @@ class ExplicitLGVI(AbstractIntegrator):
         a = jnp.where(rfree[:, None], dt * Pi_half, 0.0)
         fc, iters, res = jax.vmap(lambda a_, J_: solve_cayley(a_, J_, self.rtol, self.max_iter))(a, J)
         F = jax.vmap(cayley)(fc)
-        R1 = state.R @ F
+        R1 = mm(state.R, F)
         t1 = t + dt
         q1 = scene.apply_boundary(RodState(phi1, R1, state.v, state.omega), t1, reference)
         f1, tau1 = applied_forces(scene, q1.phi, q1.R, t1)
@@ -114,7 +114,7 @@ class ExplicitLGVI(AbstractIntegrator):
         strains1 = element_strains(q1.phi, q1.R, rod.h) if scene.damping is not None else ()
         fd, taud = dissipative_forces(scene, q1.phi, q1.R, state.phi, state.R, dt, prev_strains=aux[2:] or None)
         p1 = p_half + 0.5 * dt * f1 + dt * fd
-        Pi1 = jnp.einsum("nji,nj->ni", F, Pi_half) + 0.5 * dt * tau1 + dt * taud
+        Pi1 = mtv(F, Pi_half) + 0.5 * dt * tau1 + dt * taud
         new = scene.apply_boundary(RodState(q1.phi, q1.R, p1 / m, Pi1 / J), t1, reference)
         tol = self.newton_tol if self.newton_tol is not None else 1e3 * float(jnp.finfo(dt.dtype).eps)
         rmax = jnp.max(jnp.where(rfree, res, 0.0))

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 
 from .. import constraints as K
 from ..energy import load_forces, potential_energy
+from ..lie import mtm, mtv, mv
 from ..newton import newton_block
 from ..rod import element_strains
 from ..scene import RodState
@@ -39,7 +40,7 @@ __all__ = ["ImplicitMidpoint"]
 
 
 def _mid(phi0, R0, phi1, R1):
-    dth = C._vlog(jnp.einsum("nji,njk->nik", R0, R1))
+    dth = C._vlog(mtm(R0, R1))
     return dth, 0.5 * (phi0 + phi1), R0 @ C._vexp(0.5 * dth)
 
 
@@ -82,8 +83,8 @@ def _nonconservative(scene, phi0, R0, phi1, R1, t_mid, h):
         fd, td = C.drag_force(scene, (phi1 - phi0) / h, dth / h)
         f, tau = f + fd, tau + td
     Em = C._vexp(0.5 * dth)  # body frame at R_mid → body frame at R_k
-    tau0 = jnp.einsum("nij,nj->ni", Em, tau)
-    tau1 = jnp.einsum("nji,nj->ni", Em, tau)
+    tau0 = mv(Em, tau)
+    tau1 = mtv(Em, tau)
     return 0.5 * h * jnp.concatenate([f, tau0], -1), 0.5 * h * jnp.concatenate([f, tau1], -1)
 
 
