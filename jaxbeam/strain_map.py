@@ -148,8 +148,8 @@ def strain_pullback(g: StrainGeometry, nu, mu):
     hh = g.h[:, None]
     u = jnp.cross(nu, g.eps)
     c = _jr_inv(g.theta, mu / hh + 0.5 * _jr(0.5 * g.theta, u, True), True)
-    ga = jnp.einsum("nij,nj->ni", g.E, u) - jnp.einsum("nij,nj->ni", g.lam, c)
-    f = jnp.einsum("nij,nj->ni", g.Rm, nu) / hh
+    ga = mv_b(g.E, u) - mv_b(g.lam, c)
+    f = mv_b(g.Rm, nu) / hh
     return _to_nodes(-f, f), _to_nodes(ga, c)
 
 
