@@ -5,6 +5,12 @@ if "PYTEST_XDIST_WORKER" in os.environ and "xla_cpu_multi_thread_eigen" not in o
     # one worker per core: Eigen's intra-op threads only oversubscribe them (heaviest tests 10–30 % faster)
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    # the suite's time is mostly compilation of small programs: LLVM at -O0 compiles them faster
+    # than it loses in run time (a second-order derivative test 97 → 78 s, tests/test_dynamics.py
+    # 211 → 186 s, one core each)
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
