@@ -46,6 +46,24 @@ def test_hat_vee():
     np.testing.assert_allclose(lie.vee(lie.hat(w)), w, atol=1e-15)
 
 
+def test_batched_products_equal_einsum_with_their_derivatives():
+    """``mv``, ``mtv``, ``mm``, ``mtm`` (broadcast forms) equal the ``einsum`` products, with batch
+    axes, and so do their jvp and vjp."""
+    k = jax.random.split(jax.random.PRNGKey(3), 4)
+    A, B = (jax.random.normal(k[i], (2, 5, 3, 3)) for i in (0, 1))
+    x = jax.random.normal(k[2], (2, 5, 3))
+    pairs = [(lie.mv, "...ij,...j->...i", x), (lie.mtv, "...ji,...j->...i", x),
+             (lie.mm, "...ij,...jk->...ik", B), (lie.mtm, "...ji,...jk->...ik", B)]
+    for f, spec, y in pairs:
+        ref = lambda a, b: jnp.einsum(spec, a, b)
+        np.testing.assert_allclose(f(A, y), ref(A, y), rtol=1e-13, atol=1e-13)
+        ta, tb = 0.3 * A[::-1], 0.7 * y[::-1]
+        np.testing.assert_allclose(jax.jvp(f, (A, y), (ta, tb))[1], jax.jvp(ref, (A, y), (ta, tb))[1], rtol=1e-13, atol=1e-13)
+        c = jnp.cos(f(A, y))
+        for g1, g2 in zip(jax.vjp(f, A, y)[1](c), jax.vjp(ref, A, y)[1](c)):
+            np.testing.assert_allclose(g1, g2, rtol=1e-13, atol=1e-13)
+
+
 @pytest.mark.parametrize("t", ANGLES)
 def test_exp_value_and_tangent(t):
     th = jnp.asarray(AXIS * t)
