@@ -5,7 +5,7 @@ Conventions (used everywhere in jaxbeam):
 * ``hat(w) @ v == cross(w, v)``, ``vee(hat(w)) == w``.
 * Batched 3×3 products in the primal hot paths are :func:`mv`, :func:`mtv`, :func:`mm`, :func:`mtm`
   (broadcast-multiply-sum): on CPU a ``dot_general`` of 3×3 blocks is a kernel of its own, which
-  these fuse into their neighbours (explicit step: forward 15–20 % faster, its gradient 10–20 %).
+  these fuse into their neighbours (explicit step: forward 12–16 % faster, its gradient 18–20 %).
   Linear maps that are vmapped over many tangents (Newton Jacobians, the tangent stiffness) keep
   ``einsum``/``@``, which there run up to 3× faster than the broadcast forms.
 * Rotations are perturbed on the right (left-trivialised, body frame): ``R exp(hat(d))``.
