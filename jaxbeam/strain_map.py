@@ -35,8 +35,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .lie import _coeffs, _inv_coeff, _small, exp_so3, hat, log_so3, mm, mtm, mtv
-from .lie import mv as mv_b
+from .lie import _coeffs, _inv_coeff, _small, exp_so3, hat, log_so3, mm, mtm, mtv, mv
 
 __all__ = ["StrainGeometry", "strain_geometry", "strain_pushforward", "strain_pullback", "strain_pullback_tangent"]
 
@@ -74,37 +73,36 @@ def _t2(x):
     return jnp.sum(x * x, -1, keepdims=True)
 
 
-def _jr(x, v, transpose=False, X=None, mv=None):
-    """``J_r(x) v`` (or ``J_r(x)ᵀ v``) for rows of ``x``, ``v`` (n, 3). With ``X = hat(x)``
-    precomputed the cross products are matrix products with it, ``mv`` (default ``einsum``; the
-    stiffness applies these maps to tangents: 18 at once in a vmapped Newton Jacobian, where that
-    ran 1.25× faster than ``jnp.cross``)."""
-    mv = mv or _mv
-    _, b, c = _coeffs(_t2(x))
-    xv = jnp.cross(x, v) if X is None else mv(X, v)
-    return v + (b if transpose else -b) * xv + c * (jnp.cross(x, xv) if X is None else mv(X, xv))
-
-
-def _jr_inv(x, v, transpose=False, X=None, mv=None):
-    """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for rows of ``x``, ``v`` (n, 3); ``X``,
-    ``mv`` as in :func:`_jr`."""
-    mv = mv or _mv
-    d = _inv_coeff(_t2(x))
-    xv = jnp.cross(x, v) if X is None else mv(X, v)
-    return v + (-0.5 if transpose else 0.5) * xv + d * (jnp.cross(x, xv) if X is None else mv(X, xv))
-
-
-def _mv(H, v):
-    """Rows ``H_n v_n`` of (n, 3, 3) matrices and (n, 3) vectors."""
+def _mv_e(H, v):
+    """Rows ``H_n v_n`` of (n, 3, 3) matrices and (n, 3) vectors by ``einsum`` (a dot: faster than
+    :func:`jaxbeam.lie.mv` where many tangents are vmapped at once)."""
     return jnp.einsum("nij,nj->ni", H, v)
 
 
-def _mtv(H, v):
-    """Rows ``H_nᵀ v_n``."""
+def _mtv_e(H, v):
+    """Rows ``H_nᵀ v_n`` by ``einsum``."""
     return jnp.einsum("nji,nj->ni", H, v)
 
 
-def _djr_t(x, X, dx, v, V, mv=_mv):
+def _jr(x, v, transpose=False, X=None, matvec=_mv_e):
+    """``J_r(x) v`` (or ``J_r(x)ᵀ v``) for rows of ``x``, ``v`` (n, 3). With ``X = hat(x)``
+    precomputed the cross products are matrix products with it, ``matvec`` (default ``einsum``; the
+    stiffness applies these maps to tangents: 18 at once in a vmapped Newton Jacobian, where that
+    ran 1.25× faster than ``jnp.cross``)."""
+    _, b, c = _coeffs(_t2(x))
+    xv = jnp.cross(x, v) if X is None else matvec(X, v)
+    return v + (b if transpose else -b) * xv + c * (jnp.cross(x, xv) if X is None else matvec(X, xv))
+
+
+def _jr_inv(x, v, transpose=False, X=None, matvec=_mv_e):
+    """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for rows of ``x``, ``v`` (n, 3); ``X``,
+    ``matvec`` as in :func:`_jr`."""
+    d = _inv_coeff(_t2(x))
+    xv = jnp.cross(x, v) if X is None else matvec(X, v)
+    return v + (-0.5 if transpose else 0.5) * xv + d * (jnp.cross(x, xv) if X is None else matvec(X, xv))
+
+
+def _djr_t(x, X, dx, v, V, matvec=_mv_e):
     """Derivative of ``J_r(x)ᵀ v = v + b x×v + c x×(x×v)`` along a tangent ``dx`` at fixed ``v``
     (rows; ``X = hat(x)``, ``V = hat(v)`` precomputed), with ``b' = (a − 2b)/(2t²)``,
     ``c' = (b − 3c)/(2t²)`` the derivatives of the coefficients with respect to ``t² = |x|²``
@@ -119,7 +117,7 @@ def _djr_t(x, X, dx, v, V, mv=_mv):
     xxv = jnp.cross(x, xv)
     s = 2 * jnp.sum(x * dx, -1, keepdims=True)
     # dx×v = −V dx,  dx×(x×v) = −hat(x×v) dx,  x×(dx×v) = −X V dx
-    return s * (db * xv + dc * xxv) - b * mv(V, dx) - c * (mv(hat(xv), dx) + mv(X, mv(V, dx)))
+    return s * (db * xv + dc * xxv) - b * matvec(V, dx) - c * (matvec(hat(xv), dx) + matvec(X, matvec(V, dx)))
 
 
 def _to_nodes(ga, gb):
@@ -148,8 +146,8 @@ def strain_pullback(g: StrainGeometry, nu, mu):
     hh = g.h[:, None]
     u = jnp.cross(nu, g.eps)
     c = _jr_inv(g.theta, mu / hh + 0.5 * _jr(0.5 * g.theta, u, True), True)
-    ga = mv_b(g.E, u) - mv_b(g.lam, c)
-    f = mv_b(g.Rm, nu) / hh
+    ga = mv(g.E, u) - mv(g.lam, c)
+    f = mv(g.Rm, nu) / hh
     return _to_nodes(-f, f), _to_nodes(ga, c)
 
 
@@ -170,27 +168,27 @@ def strain_pullback_tangent(g: StrainGeometry, nu, mu, dphi, dth, stress_increme
 
     using ``δ(A⁻ᵀ) = −A⁻ᵀ δ(Aᵀ) A⁻ᵀ``, so only the derivatives of ``J_r``'s coefficients appear
     (:func:`_djr_t`), never that of ``J_r⁻¹``'s, whose series cancels badly near 0."""
-    mv, mtv_ = (mv_b, mtv) if broadcast else (_mv, _mtv)
+    mv_, mtv_ = (mv, mtv) if broadcast else (_mv_e, _mtv_e)
     hh = g.h[:, None]
     half = 0.5 * g.theta
     T, Th, Eps = hat(g.theta), hat(half), hat(g.eps)
     alpha, beta = dth[:-1], dth[1:]
     # pushforward
     w = beta - mtv_(g.lam, alpha)
-    dtheta = _jr_inv(g.theta, w, X=T, mv=mv)
-    zeta = 0.5 * _jr(half, dtheta, X=Th, mv=mv)
+    dtheta = _jr_inv(g.theta, w, X=T, matvec=mv_)
+    zeta = 0.5 * _jr(half, dtheta, X=Th, matvec=mv_)
     gamma = mtv_(g.E, alpha) + zeta
     dd = (dphi[1:] - dphi[:-1]) / hh
-    de = mv(Eps, gamma) + mtv_(g.Rm, dd)
+    de = mv_(Eps, gamma) + mtv_(g.Rm, dd)
     dnu, dmu = stress_increment(de, dtheta / hh)
     # pullback at the configuration, and its derivative (a×δ = hat(a) δ, δ×a = −hat(a) δ)
     u = jnp.cross(nu, g.eps)
     c = _jr_inv(g.theta, mu / hh + 0.5 * _jr(half, u, True), True)
     U, Cc, Nu = hat(u), hat(c), hat(nu)
-    du = mv(Nu, de) - mv(Eps, dnu)
-    ds = (dmu / hh + 0.5 * (_djr_t(half, Th, 0.5 * dtheta, u, U, mv) + _jr(half, du, True, X=Th, mv=mv))
-          - _djr_t(g.theta, T, dtheta, c, Cc, mv))
-    dc = _jr_inv(g.theta, ds, True, X=T, mv=mv)
-    dga = mv(g.E, du - mv(U, zeta)) - mv(g.lam, dc - mv(Cc, w))
-    df = mv(g.Rm, dnu - mv(Nu, gamma)) / hh
+    du = mv_(Nu, de) - mv_(Eps, dnu)
+    ds = (dmu / hh + 0.5 * (_djr_t(half, Th, 0.5 * dtheta, u, U, mv_) + _jr(half, du, True, X=Th, matvec=mv_))
+          - _djr_t(g.theta, T, dtheta, c, Cc, mv_))
+    dc = _jr_inv(g.theta, ds, True, X=T, matvec=mv_)
+    dga = mv_(g.E, du - mv_(U, zeta)) - mv_(g.lam, dc - mv_(Cc, w))
+    df = mv_(g.Rm, dnu - mv_(Nu, gamma)) / hh
     return _to_nodes(-df, df), _to_nodes(dga, dc)
