@@ -1,5 +1,7 @@
 """Shared test helpers: small scenes and configurations."""
 
+import zlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -110,17 +112,24 @@ def design_loss(p, v0, integ, t1, checkpoint=False):
     return jnp.sum(sol.tip[-1] * _W) / 0.05 + twist + 10 * jnp.sum(sol.states.omega[-1, -1] ** 2) * 2e-5
 
 
+#: LLVM optimisation for programs a test runs many times (``tests/conftest.py`` compiles the rest
+#: at -O0, which is faster for programs run once or twice)
+OPTIMISED = {"xla_backend_optimization_level": 2}
+
+
 def forward_and_reverse(loss):
     """One compiled program for ``loss(p, v)``: ``(value, jvp along (dp, dv), gradient)``. Forward
     mode is the linearisation's tangent, reverse mode its transpose (what ``jax.grad`` computes),
     so both modes are checked from one compilation (a rollout's derivatives cost ~30 s each to
-    compile)."""
+    compile). The tests call it about 50 times (a derivative and four difference-quotient values
+    per family), so it is compiled with LLVM's optimisations: the implicit rollouts' program then
+    runs in 0.4–0.6 s instead of 2.5–4.5 s at -O0, for 10–20 % more compile time."""
 
     def both(p, v, dp, dv):
         y, lin = jax.linearize(loss, p, v)
         return y, lin(dp, dv), jax.linear_transpose(lin, p, v)(jnp.ones_like(y))
 
-    return jax.jit(both)
+    return jax.jit(both, compiler_options=OPTIMISED)
 
 
 def fd_directional(f, p0, v0, dp, dv, rel_step=2e-3):
@@ -143,3 +152,16 @@ def design_direction(family, key):
     d = {k: (jax.random.normal(key, v.shape) * scale(v) if k == family else jnp.zeros_like(v))
          for k, v in DESIGN_P0.items()}
     return d, jnp.zeros_like(DESIGN_V0)
+
+
+def check_design_derivatives(both, family, seed):
+    """Reverse (gradient · direction) and forward (jvp) derivative of a :func:`forward_and_reverse`
+    program along a random direction in one design family (:func:`design_direction`, key from
+    ``seed``) against a fourth-order central difference of its value: relative error ≤ 1e-6."""
+    dp, dv = design_direction(family, jax.random.PRNGKey(zlib.crc32(seed.encode())))
+    _, fwd, (gp, gv) = both(DESIGN_P0, DESIGN_V0, dp, dv)
+    rev = float(sum(jnp.vdot(gp[k], dp[k]) for k in DESIGN_P0) + jnp.vdot(gv, dv))
+    fd = fd_directional(lambda p, v: both(p, v, dp, dv)[0], DESIGN_P0, DESIGN_V0, dp, dv)
+    assert abs(fd) > 1e-8, (seed, fd)
+    assert abs(rev - fd) <= 1e-6 * abs(fd), (seed, rev, fd)
+    assert abs(float(fwd) - fd) <= 1e-6 * abs(fd), (seed, float(fwd), fd)

@@ -7,16 +7,13 @@ Kelvin–Voigt damping; the initial velocity), so the value, the forward and the
 are compiled once (``helpers.forward_and_reverse``) and checked family by family along random
 directions."""
 
-import zlib
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxbeam as jb
-from helpers import (DESIGN_N as N, DESIGN_P0 as P0, DESIGN_V0 as V0, design_direction, design_loss, fd_directional,
-                     forward_and_reverse, soft_rod)
+from helpers import DESIGN_N as N, DESIGN_P0 as P0, check_design_derivatives, design_loss, forward_and_reverse, soft_rod
 
 DT, STEPS = 2e-5, 225
 W = jnp.array([0.3, -0.7, 1.1])
@@ -36,14 +33,7 @@ def derivs():
 
 @pytest.mark.parametrize("family", list(P0) + ["initial_velocity"])
 def test_rollout_gradient_matches_fd(derivs, family):
-    both = derivs
-    dp, dv = design_direction(family, jax.random.PRNGKey(zlib.crc32(family.encode())))
-    _, fwd, (gp, gv) = both(P0, V0, dp, dv)
-    rev = float(sum(jnp.vdot(gp[k], dp[k]) for k in P0) + jnp.vdot(gv, dv))
-    fd = fd_directional(lambda p, v: both(p, v, dp, dv)[0], P0, V0, dp, dv)
-    assert abs(fd) > 1e-8, fd
-    assert abs(rev - fd) <= 1e-6 * abs(fd), (rev, fd)
-    assert abs(float(fwd) - fd) <= 1e-6 * abs(fd), (float(fwd), fd)
+    check_design_derivatives(derivs, family, family)
 
 
 def _ei_scene(s):

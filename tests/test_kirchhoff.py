@@ -115,7 +115,7 @@ def test_gradient_through_constrained_rollout_matches_fd():
     """d(tip height after 200 genalpha steps)/d(bending and torsion stiffness scale) in reverse
     mode (the transpose of the IFT tangent through the saddle-point Newton) against central
     differences. (Forward mode uses the same custom_jvp rule; it is exercised for the unconstrained
-    integrators in test_implicit_gradients.py.)"""
+    integrators in test_implicit_gradients.py and test_midpoint_gradients.py.)"""
     rod = rod8()
 
     def loss(s):
