@@ -122,8 +122,9 @@ def forward_and_reverse(loss):
     mode is the linearisation's tangent, reverse mode its transpose (what ``jax.grad`` computes),
     so both modes are checked from one compilation (a rollout's derivatives cost ~30 s each to
     compile). The tests call it about 50 times (a derivative and four difference-quotient values
-    per family), so it is compiled with LLVM's optimisations: the implicit rollouts' program then
-    runs in 0.4–0.6 s instead of 2.5–4.5 s at -O0, for 10–20 % more compile time."""
+    per family), so it is compiled with LLVM's optimisations: on one core the implicit rollouts'
+    programs then run in 0.3–0.7 s a call instead of 1.1–4.5 s at -O0, for more compile time
+    (midpoint 83 → 89 s, a clear gain; generalized-α 64 → 85 s, about even)."""
 
     def both(p, v, dp, dv):
         y, lin = jax.linearize(loss, p, v)
