@@ -50,9 +50,7 @@ def test_strains_second_order_in_h():
     errs = []
     for n in (10, 20, 40):
         phi, R, kex = helix(n)
-        h = jnp.linalg.norm(jnp.diff(phi, axis=0), axis=-1)
-        # exact arc-length spacing: h is the chord, strains measured with the arc length
-        L = np.sum(np.sqrt(np.sum(np.diff(phi, axis=0) ** 2, -1)))
+        # strains measured with the exact arc length of each element (not its chord)
         s = np.full(n, 2 * np.pi * np.sqrt(0.02**2 + (0.01 / (2 * np.pi)) ** 2) / n)
         eps, kap = jb.element_strains(jnp.asarray(phi), jnp.asarray(R), jnp.asarray(s))
         errs.append(max(float(jnp.max(jnp.abs(eps - jnp.array([1.0, 0, 0])))), float(jnp.max(jnp.abs(kap - kex))) * s[0]))
