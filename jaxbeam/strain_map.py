@@ -130,11 +130,11 @@ def strain_pushforward(g: StrainGeometry, dphi, dth):
     (right-trivialised rotation increments), both (N+1, 3) — the Jacobian of the strain map
     applied to them (equal to ``jax.jvp`` of :func:`jaxbeam.rod.element_strains`)."""
     alpha, beta = dth[:-1], dth[1:]
-    w = beta - jnp.einsum("nji,nj->ni", g.lam, alpha)
+    w = beta - _mtv_e(g.lam, alpha)
     dtheta = _jr_inv(g.theta, w)
-    gamma = jnp.einsum("nji,nj->ni", g.E, alpha) + 0.5 * _jr(0.5 * g.theta, dtheta)
+    gamma = _mtv_e(g.E, alpha) + 0.5 * _jr(0.5 * g.theta, dtheta)
     dd = (dphi[1:] - dphi[:-1]) / g.h[:, None]
-    de = jnp.cross(g.eps, gamma) + jnp.einsum("nji,nj->ni", g.Rm, dd)
+    de = jnp.cross(g.eps, gamma) + _mtv_e(g.Rm, dd)
     return de, dtheta / g.h[:, None]
 
 
