@@ -100,5 +100,7 @@ from .sharding import (
     sharded_vmap as sharded_vmap,
 )
 from .planar import PlanarLGVI as PlanarLGVI, check_planar as check_planar
+from . import xla_options as xla_options
+from .xla_options import compiler_options as compiler_options, filter_jit as filter_jit, jit as jit
 
 __version__ = "0.1.0"

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 from functools import partial
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 
 from .lie import log_so3, mtm, mtv, mv, vee
 from .rod import Rod, element_strains
 from .strain_map import strain_geometry, strain_pullback, strain_pullback_tangent
+from .xla_options import filter_jit, jit
 
 __all__ = [
     "elastic_energy",
@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 
-@partial(jax.jit, static_argnames="stretch")
+@jit(static_argnames="stretch")
 def elastic_energy(rod: Rod, phi, R, stretch=True):
     """Σ_j h_j [½(ε−ε₀)ᵀC(ε−ε₀) + ½(κ−κ₀)ᵀK(κ−κ₀)]; ``stretch=False`` leaves out the axial and
     shear term (the Kirchhoff rod, whose stretch and shear are constrained instead)."""
@@ -75,7 +75,7 @@ def potential_energy(scene, phi, R, t):
     return V
 
 
-@jax.jit
+@jit
 def kinetic_energy(rod: Rod, v, omega):
     """Σ_j ½ m_j|v_j|² + ½ ω_jᵀ J_j ω_j (lumped; ``omega`` in the body frame)."""
     return 0.5 * jnp.sum(rod.node_mass() * jnp.sum(v * v, -1)) + 0.5 * jnp.sum(
@@ -255,7 +255,7 @@ def magnetic_forces(rod: Rod, field, phi, R, t):
     return f, jnp.cross(mu, mtv(R, b))
 
 
-@eqx.filter_jit
+@filter_jit
 def applied_forces(scene, phi, R, t):
     """Nodal spatial forces ``f`` (N+1, 3) and body torques ``tau`` (N+1, 3) from the potential
     (minus its gradient with rotations perturbed on the right, in closed form) and the external

@@ -21,6 +21,7 @@ import numpy as np
 
 from ._checks import check_finite, check_nonnegative, check_positive, check_rotations
 from .lie import exp_so3, log_so3, mm, mtm, mtv
+from .xla_options import jit
 
 __all__ = [
     "Rod",
@@ -145,7 +146,7 @@ def nodal_weights(h):
     return _lump(h)
 
 
-@jax.jit
+@jit
 def element_strains(phi, R, h):
     """Discrete strains of every element: ``(ε, κ)``, each ``(N, 3)``, in the material frame.
 

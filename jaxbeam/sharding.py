@@ -30,6 +30,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from .xla_options import filter_jit
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 __all__ = [
@@ -125,7 +126,7 @@ class ShardedMap:
         self.sharding = NamedSharding(self.mesh, P(AXIS))
         self.pad = bool(pad)
         self.gather = bool(gather)
-        self._run = eqx.filter_jit(self._mapped)
+        self._run = filter_jit(self._mapped)
 
     def __repr__(self):
         return f"ShardedMap({getattr(self.fn, '__name__', self.fn)!r}, n_devices={self.n_devices})"

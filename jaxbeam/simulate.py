@@ -23,6 +23,7 @@ from ._checks import concrete
 from .integrators.base import AbstractIntegrator, StepStats
 from .newton import NEWTON_SOLUTION
 from .scene import RodState, Scene
+from .xla_options import filter_jit, jit
 
 __all__ = ["simulate", "Solution", "SimulationError", "save_steps"]
 
@@ -151,7 +152,7 @@ def _stepper(scene, integrator, state0, t0, aux0=None):
     return c0, one_step
 
 
-@eqx.filter_jit
+@filter_jit
 def _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint):
     c0, one_step = _stepper(scene, integrator, state0, t0)
     dtype = state0.phi.dtype
@@ -166,7 +167,7 @@ def _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint):
     return states, stats, cN[4], cN[5], cN[6]
 
 
-@eqx.filter_jit
+@filter_jit
 def _rollout_saves(scene, integrator, state0, aux0, t0, steps, n_saves):
     """Forward-only rollout with a *traced* number of saves: ``steps`` (S,) steps before each save,
     of which the first ``n_saves`` are run (the rest of the (S, …) outputs are zero padding), from
@@ -205,7 +206,7 @@ def _rollout_saves(scene, integrator, state0, aux0, t0, steps, n_saves):
     return states, stats, cN[4], cN[5], cN[6], cN[1], cN[0], es
 
 
-@eqx.filter_jit
+@filter_jit
 def _init_aux(scene, integrator, state0, t0):
     return integrator.init(scene, state0, jnp.asarray(t0, state0.phi.dtype))
 
@@ -285,7 +286,7 @@ def simulate(
     return sol
 
 
-@jax.jit
+@jit
 def _select(state0, states, stats, idx):
     """The saved states and step reports at chunk indices ``idx`` (0 = the initial state), in one
     compiled call (eager indexing of every leaf cost ~20 ms per call in chunked runs)."""

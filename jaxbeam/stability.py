@@ -17,6 +17,7 @@ import numpy as np
 
 from .energy import potential_energy
 from .lie import exp_so3
+from .xla_options import filter_jit
 
 __all__ = ["StabilityEstimate", "explicit_stability_limit", "highest_frequency"]
 
@@ -29,7 +30,7 @@ class StabilityEstimate(eqx.Module):
     dt_formula: float
 
 
-@eqx.filter_jit
+@filter_jit
 def _power_iteration(scene, phi, R, iterations):
     rod = scene.rod
     m = rod.node_mass()

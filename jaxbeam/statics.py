@@ -86,6 +86,7 @@ from .energy import applied_forces, internal_forces
 from .fields import AbstractField
 from .lie import exp_so3
 from .scene import RodState, Scene
+from .xla_options import filter_jit
 
 __all__ = [
     "StaticResult",
@@ -760,7 +761,7 @@ def _stability_from_jacobian(scene, J, layout=_LAYOUTS["3d"]):
 
 
 # --------------------------------------------------------------------------- solve core
-@eqx.filter_jit
+@filter_jit
 def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=_LAYOUTS["3d"]):
     """Continuation from scene A to scene B (a homotopy of their leaves), with the branch switch,
     the stability and the IFT attachment. One compiled continuation loop whatever the options: the
@@ -1008,7 +1009,7 @@ def static_sweep(scenes: Scene, init=None, *, load_factors=None, t=0.0, tol=1e-1
     return res
 
 
-@eqx.filter_jit
+@filter_jit
 def _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, t, opts, layout=_LAYOUTS["3d"]):
     def step(carry, xs):
         dA, lfa, phi, R = carry
@@ -1062,7 +1063,7 @@ def arclength_path(scene: Scene, init=None, *, load_max=1.0, load_min=-np.inf, m
                       jnp.asarray(load_max, dtype), K, layout)
 
 
-@eqx.filter_jit
+@filter_jit
 def _path_core(static, dA, dB, phi0, R0, t, opts, lo, hi, K, layout=_LAYOUTS["3d"]):
     residual, _ = _make_residual(static, t, layout)
     dtype = phi0.dtype
@@ -1138,7 +1139,7 @@ def natural_modes(scene: Scene, equilibrium=None, n_modes=6, t=0.0) -> Modes:
     return _modes(scene, st.phi, st.R, jnp.asarray(t, st.phi.dtype), int(n_modes))
 
 
-@eqx.filter_jit
+@filter_jit
 def _modes(scene, phi, R, t, n_modes):
     K, free = tangent_stiffness(scene, phi, R, t)
     rod = scene.rod

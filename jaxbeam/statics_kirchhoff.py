@@ -25,6 +25,7 @@ from .energy import applied_forces, internal_forces
 from .lie import exp_so3
 from .newton import newton_block
 from .scene import RodState
+from .xla_options import filter_jit
 
 __all__ = ["solve_static_kirchhoff"]
 
@@ -98,7 +99,7 @@ def _stability(residual, base, args, scene):
     return ev
 
 
-@eqx.filter_jit
+@filter_jit
 def _core(static, dA, dB, lam_b, phi0, R0, t, tol, max_iter, max_steps, first_step, min_step, stability):
     scene_b = eqx.combine(dB, static)
     off = K.offset(scene_b)

@@ -68,6 +68,7 @@ from ..lie import quaternion_from_rotation, rotation_from_quaternion
 from ..scene import RodState, Scene
 from ..simulate import SimulationError
 from ._common import accelerations
+from ..xla_options import filter_jit
 
 __all__ = ["simulate_diffrax", "DiffraxSolution", "DIFFRAX_SOLVERS", "fastest_time_scale"]
 
@@ -181,7 +182,7 @@ def _make_solver(solver):
     raise ValueError(f"solver must be one of {sorted(DIFFRAX_SOLVERS)} or a diffrax solver; got {solver!r}")
 
 
-@eqx.filter_jit
+@filter_jit
 def _solve(scene, state0, t0, t1, ts, dt0, solver, controller, max_steps, adjoint, name, t0f, time_scale):
     dtype = state0.phi.dtype
     ts_ = fastest_time_scale(scene.rod) if time_scale is None else jnp.asarray(time_scale, dtype)

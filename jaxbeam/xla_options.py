@@ -1,0 +1,121 @@
+"""The XLA compiler options jaxbeam's programs are compiled with, and ``jit`` / ``filter_jit``
+that compile a user's own programs (a loss and its gradient over rollouts) with them.
+
+Why: XLA:CPU hands every sum-reduction whose operand holds ≥ 4096 elements to a YNNPACK library
+call (``LIBRARY_FUSION_TYPE_REDUCE``, on by default in recent jaxlib). A rod's per-element 3×3
+products (:func:`jaxbeam.lie.mm`) are broadcast-multiply-sums over an axis of 3, so once a stack of
+them holds 4096 elements (27 per element or node: from about N = 150 elements, or N·B ≈ 150 for B rods
+under ``vmap``) each of them leaves XLA's own fused loops for a library call that is much slower on
+such short axes. Turning those reductions off (YNNPACK keeps the matrix products: for jaxbeam's
+programs that is neither faster nor slower, for a user's large ones it is YNNPACK's fast case)
+measured on one core (``python benchmarks/xla_options.py``): explicit LGVI N = 160 and 320 2.2×
+faster, a batch of 16 P3 rollouts (N = 20) 2.2×, 64 of them 2.5×, batches of 16 and 64
+loss-and-gradient calls (N = 40) 3.0× and 2.7×, generalized-α 1.15–1.4×; results equal to round-off.
+
+Options passed to one compilation apply to that program only: a jaxbeam function called inside a
+user's ``jax.jit`` is compiled as part of the user's program, with the user's options. Hence
+:func:`jit` and :func:`filter_jit` (``jax.jit`` / ``equinox.filter_jit`` plus these options) for
+the user's outermost program; or set ``XLA_FLAGS=--xla_cpu_experimental_ynn_fusion_type=-REDUCE``
+for the whole process before JAX starts.
+
+The options are decided at the first compilation, not at import (importing jaxbeam does not start
+JAX's backend): none when ``XLA_FLAGS`` already sets the YNNPACK fusion types (the user's choice
+stands), when ``JAXBEAM_XLA_DEFAULTS=1`` is set, or when the installed jaxlib does not know the
+option (older versions, which have no YNNPACK fusions either)."""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import equinox as eqx
+import jax
+import numpy as np
+
+__all__ = ["compiler_options", "jit", "filter_jit"]
+
+_YNN_TYPES = "xla_cpu_experimental_ynn_fusion_type"
+#: YNNPACK keeps the matrix products (its fast case) and leaves reductions to XLA's own loops.
+_OPTIONS = {_YNN_TYPES: "LIBRARY_FUSION_TYPE_DOT"}
+
+
+@functools.cache
+def compiler_options() -> dict:
+    """The compiler options jaxbeam compiles its programs with (one cached ``dict``: read it, do
+    not change it). Empty if ``XLA_FLAGS`` sets the YNNPACK fusion types, if
+    ``JAXBEAM_XLA_DEFAULTS=1``, or if this JAX does not accept the option."""
+    if os.environ.get("JAXBEAM_XLA_DEFAULTS", "") not in ("", "0"):
+        return {}
+    if _YNN_TYPES in os.environ.get("XLA_FLAGS", ""):
+        return {}
+    try:  # probe once: older JAX versions reject the unknown option (or jit's keyword)
+        jax.jit(lambda x: x + 1, compiler_options=_OPTIONS).lower(np.float32(0)).compile()
+    except Exception:  # noqa: BLE001 - any rejection means: compile with XLA's defaults
+        return {}
+    return dict(_OPTIONS)
+
+
+def _top_level() -> bool:
+    """True outside every JAX transformation: only there may a ``jit`` carry compiler options
+    (JAX refuses them on a jit traced into another program)."""
+    try:
+        from jax._src.core import trace_state_clean
+    except ImportError:  # pragma: no cover - a JAX that moved it: compile with XLA's defaults
+        return False
+    return trace_state_clean()
+
+
+class _Deferred:
+    """A jitted function that carries :func:`compiler_options` when it is called (or lowered) as a
+    top-level program and is a plain jit inside another program (traced into a user's ``jit``,
+    ``grad``, ``vmap`` ...). Both are built at first use, so that a module decorating its functions
+    at import does not start JAX's backend. Forwards calls and the jitted function's attributes
+    (``lower``, ``trace``, ``eval_shape`` ...)."""
+
+    def __init__(self, make, fun):
+        # name, docstring, __wrapped__ of fun, but not its __dict__ (a wrapped _Deferred's state)
+        functools.update_wrapper(self, fun, updated=())
+        self._make = make
+        self._plain = self._options = None
+
+    def _get(self):
+        if self._plain is None:
+            self._plain = self._make({})
+            self._options = self._make(compiler_options()) if compiler_options() else self._plain
+        return self._options if _top_level() else self._plain
+
+    def __call__(self, *args, **kwargs):
+        return self._get()(*args, **kwargs)
+
+    def __get__(self, instance, owner=None):  # as a method: bind like a function would
+        return self if instance is None else functools.partial(self, instance)
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self._get(), name)
+
+
+def _with_options(jit_kwargs, options):
+    """``jit_kwargs`` with ``compiler_options`` = ``options`` updated by the caller's own."""
+    options = {**options, **(jit_kwargs.get("compiler_options") or {})}
+    rest = {k: v for k, v in jit_kwargs.items() if k != "compiler_options"}
+    return {**rest, "compiler_options": options} if options else rest
+
+
+def jit(fun=None, **jit_kwargs):
+    """``jax.jit(fun, **jit_kwargs)`` compiled with :func:`compiler_options` (merged under any
+    ``compiler_options`` given, which win) when it runs as a top-level program; inside another
+    transformation a plain ``jax.jit``. Usable as ``@jit`` or ``@jit(static_argnames=...)``.
+    Use it for the outermost program that calls jaxbeam (a batched loss and its gradient): the
+    options of jaxbeam's own functions do not reach a program they are traced into."""
+    if fun is None:
+        return functools.partial(jit, **jit_kwargs)
+    return _Deferred(lambda options: jax.jit(fun, **_with_options(jit_kwargs, options)), fun)
+
+
+def filter_jit(fun=None, **jit_kwargs):
+    """``equinox.filter_jit(fun, **jit_kwargs)`` compiled with :func:`compiler_options`, as :func:`jit`."""
+    if fun is None:
+        return functools.partial(filter_jit, **jit_kwargs)
+    return _Deferred(lambda options: eqx.filter_jit(fun, **_with_options(jit_kwargs, options)), fun)

@@ -1,0 +1,88 @@
+"""jaxbeam's compiler options (jaxbeam.xla_options): applied to top-level programs only, the user's
+XLA_FLAGS and explicit options win, results unchanged."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbeam as jb
+from jaxbeam import xla_options
+
+YNN = "xla_cpu_experimental_ynn_fusion_type"
+
+
+def _stacked_products(a, b):
+    return jb.lie.mm(a, b) + jb.lie.mtm(b, a)
+
+
+def _stack(n=256, seed=0):
+    return jnp.asarray(np.random.default_rng(seed).normal(size=(n, 3, 3)))
+
+
+def test_options_decided_from_the_environment(monkeypatch):
+    decide = xla_options.compiler_options.__wrapped__  # the uncached decision
+    monkeypatch.delenv("JAXBEAM_XLA_DEFAULTS", raising=False)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0")
+    opts = decide()
+    if not opts:
+        pytest.skip("this jaxlib has no YNNPACK fusion option")
+    assert opts == {YNN: "LIBRARY_FUSION_TYPE_DOT"}
+    monkeypatch.setenv("XLA_FLAGS", f"--{YNN}=-REDUCE")  # the user's own choice stands
+    assert decide() == {}
+    monkeypatch.setenv("XLA_FLAGS", "")
+    monkeypatch.setenv("JAXBEAM_XLA_DEFAULTS", "1")
+    assert decide() == {}
+
+
+def test_top_level_program_keeps_stacked_products_in_xla_loops():
+    if not jb.compiler_options():
+        pytest.skip("compiled with XLA's defaults here")
+    a, b = _stack(), _stack(seed=1)
+    text = jb.jit(_stacked_products).lower(a, b).compile().as_text()
+    assert "__ynn_fusion" not in text
+    np.testing.assert_allclose(jb.jit(_stacked_products)(a, b), jnp.einsum("nij,njk->nik", a, b) + jnp.einsum("nji,njk->nik", b, a), rtol=1e-13, atol=1e-13)
+
+
+def test_nested_in_a_users_program_and_under_transformations():
+    """JAX refuses compiler options on a jit traced into another program: jaxbeam's jits are plain
+    there, so they work under jit, grad and vmap and give the same values."""
+    f = jb.jit(lambda a, b: jnp.sum(_stacked_products(a, b) ** 2))
+    a, b = _stack(), _stack(seed=1)
+    ref = f(a, b)
+    np.testing.assert_allclose(jax.jit(f)(a, b), ref, rtol=1e-13)
+    g_top = jb.jit(jax.grad(f))(a, b)
+    np.testing.assert_allclose(jax.grad(f)(a, b), g_top, rtol=1e-13)
+    np.testing.assert_allclose(jax.vmap(f)(a[None], b[None])[0], ref, rtol=1e-13)
+
+
+def test_jit_keywords_user_options_and_methods():
+    @jb.jit(static_argnames="k")
+    def scaled(x, k):
+        return x * k
+
+    assert float(scaled(jnp.ones(()), k=3)) == 3.0
+    assert scaled.__name__ == "scaled"
+    # the user's compiler options are merged over jaxbeam's (an -O0 compile, same result)
+    lowered = jb.jit(_stacked_products, compiler_options={"xla_backend_optimization_level": 0})
+    a = _stack()
+    np.testing.assert_allclose(lowered(a, a), _stacked_products(a, a), rtol=1e-13)
+
+    class Holder:
+        @jb.filter_jit
+        def twice(self, x, n: int):
+            return x * n
+
+    assert float(Holder().twice(jnp.ones(()), 2)) == 2.0
+
+
+def test_rollout_same_whether_jaxbeam_compiles_it_or_the_user_does():
+    """A top-level `simulate` (jaxbeam's options) and the same rollout traced into a user's plain
+    `jax.jit` agree to round-off, at a size where the options change the compiled program."""
+    n = 160
+    scene, _ = jb.case_scene("P3", n)
+    integ = jb.ExplicitLGVI(dt=2e-5 * 10 / n, check_stability=False)
+    t1 = 20 * integ.dt
+    top = jb.simulate(scene, integ, t1=t1).tip
+    users = jax.jit(lambda s: jb.simulate(s, integ, t1=t1, throw=False).tip)(scene)
+    np.testing.assert_allclose(top, users, rtol=0, atol=1e-14)
