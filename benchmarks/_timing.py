@@ -1,19 +1,38 @@
 """Shared benchmark helpers: compile once (timed), then the best of several compiled runs, or of
 several programs timed interleaved; a rollout with a dynamic step count per save (one compilation
-for every step size)."""
+for every step size). Programs are compiled as ``jaxbeam.jit`` compiles them (jaxbeam's compiler
+options, :mod:`jaxbeam.xla_options`), the way a user's outermost program should be."""
 
+import argparse
+import os
 import time
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+import jaxbeam as jb
 
-def compile_and_time(fn, arg, repeat=3):
-    """``(compile_s, best_run_s, output, compiled)`` for the jitted ``fn`` applied to ``arg``."""
+
+def confine_threads(argv):
+    """Apply ``--threads K`` (CPU affinity) before JAX initialises its CPU client; the script's own parser
+    declares the option too (for ``--help``). Returns the number of cores the process may use."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--threads", type=int, default=None)
+    k = pre.parse_known_args(argv)[0].threads
+    if k is not None:
+        cores = sorted(os.sched_getaffinity(0))
+        if not 1 <= k <= len(cores):
+            raise SystemExit(f"--threads must be between 1 and {len(cores)}; got {k}")
+        os.sched_setaffinity(0, set(cores[:k]))
+    return len(os.sched_getaffinity(0))
+
+
+def compile_and_time(fn, arg, repeat=3, xla_defaults=False):
+    """``(compile_s, best_run_s, output, compiled)`` for the jitted ``fn`` applied to ``arg``;
+    ``xla_defaults``: a plain ``jax.jit`` (XLA's default options) instead of ``jaxbeam.jit``."""
     t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(arg).compile()
+    compiled = (jax.jit if xla_defaults else jb.jit)(fn).lower(arg).compile()
     compile_s = time.perf_counter() - t0
     best, out = np.inf, None
     for _ in range(repeat):
@@ -23,13 +42,14 @@ def compile_and_time(fn, arg, repeat=3):
     return compile_s, best, out, compiled
 
 
-def time_interleaved(fns, arg, repeat=5, budget_s=2.0):
+def time_interleaved(fns, arg, repeat=5, budget_s=2.0, xla_defaults=()):
     """Compile each of ``fns`` (:func:`compile_and_time`, one run), then time them interleaved —
     f, g, f, g, … — keeping each one's best, so that drift on a shared machine moves all of them
     alike and their ratios hold. At least ``repeat`` rounds, more for short programs (up to 50,
     about ``budget_s`` seconds), since the best of few runs of a millisecond program scatters.
+    ``xla_defaults``: indices of ``fns`` compiled with a plain ``jax.jit``.
     Returns ``[(compile_s, best_run_s, compiled), ...]`` in the order of ``fns``."""
-    out = [list(compile_and_time(fn, arg, repeat=1)) for fn in fns]
+    out = [list(compile_and_time(fn, arg, repeat=1, xla_defaults=i in xla_defaults)) for i, fn in enumerate(fns)]
     rounds = int(min(50, max(repeat, budget_s / sum(o[1] for o in out))))
     for _ in range(rounds):
         for o in out:
@@ -39,7 +59,7 @@ def time_interleaved(fns, arg, repeat=5, budget_s=2.0):
     return [(c, best, compiled) for c, best, _, compiled in out]
 
 
-@eqx.filter_jit
+@jb.filter_jit
 def rollout_tips(scene, integ, n_per_save, n_saves: int):
     """``(tips (n_saves, 3), ok, max Newton iterations)`` at ``n_saves`` save points
     ``n_per_save`` (dynamic) steps apart, from rest; ``ok``: every step converged and finite."""

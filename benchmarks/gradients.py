@@ -13,7 +13,8 @@ Records (integrator, n_elements, n_steps, checkpoint — true, false or "steps" 
 grad_s, ratio, peak_memory_bytes) go to ``benchmarks/results/gradients.json`` and a PNG beside it.
 The forward and the loss-and-gradient are timed interleaved (best of 5–50 rounds each), so that
 drift on a shared machine moves both alike. Peak memory is XLA's compiled temporary-buffer size for the
-program (``memory_analysis``), a machine-independent measure of what reverse mode stores.
+program (``memory_analysis``), a machine-independent measure of what reverse mode stores. Both
+programs are compiled as ``jaxbeam.jit`` compiles them (records carry its ``compiler_options``).
 
 ``--threads K`` confines the process to K of its CPU cores before JAX starts (XLA sizes its
 thread pool to them; records carry ``cpu_threads``). On a 2-core machine the gradient programs ran
@@ -23,26 +24,12 @@ time per step with two cores, 71–81 µs with one; the forward 15 µs either wa
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
+from _timing import confine_threads, time_interleaved
 
-def _confine_threads(argv):
-    """Apply ``--threads K`` (CPU affinity) before JAX initialises its CPU client; ``main``'s parser
-    declares the option too (for ``--help``)."""
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--threads", type=int, default=None)
-    k = pre.parse_known_args(argv)[0].threads
-    if k is not None:
-        cores = sorted(os.sched_getaffinity(0))
-        if not 1 <= k <= len(cores):
-            raise SystemExit(f"--threads must be between 1 and {len(cores)}; got {k}")
-        os.sched_setaffinity(0, set(cores[:k]))
-    return len(os.sched_getaffinity(0))
-
-
-CPU_THREADS = _confine_threads(sys.argv)
+CPU_THREADS = confine_threads(sys.argv)
 
 import jax  # noqa: E402
 
@@ -50,7 +37,6 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-from _timing import time_interleaved  # noqa: E402
 
 
 def make(n, integ, steps, checkpoint):
@@ -131,7 +117,8 @@ def main():
                 pf, pg = _peak(cfc), _peak(cgc)
                 rec = dict(integrator=name, n_elements=n, n_steps=steps, checkpoint=ckpt, forward_s=f, grad_s=g,
                            ratio=g / f, compile_forward_s=cf, compile_grad_s=cg, peak_memory_bytes=pg,
-                           forward_peak_memory_bytes=pf, cpu_threads=CPU_THREADS)
+                           forward_peak_memory_bytes=pf, cpu_threads=CPU_THREADS,
+                           compiler_options=dict(jb.compiler_options()))
                 records.append(rec)
                 print(f"{name:18s} N {n:3d} steps {steps:5d} ckpt {ckpt!s:5s}: forward {f:.4f} s, grad {g:.4f} s, "
                       f"ratio {g / f:5.2f}, peak {pg / 1e6:8.2f} MB")
