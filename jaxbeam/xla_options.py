@@ -56,19 +56,27 @@ def compiler_options() -> dict:
 
 
 def _top_level() -> bool:
-    """True outside every JAX transformation: only there may a ``jit`` carry compiler options
-    (JAX refuses them on a jit traced into another program)."""
+    """True where a ``jit`` may carry compiler options: outside every JAX transformation, or under
+    eager ``vmap`` only (a batching trace binds the batched jit on its parent, which is then the
+    top level). JAX refuses options on a jit staged into another program (``jit``, ``scan``, the
+    tangent program of ``grad``), so anything else is "not top level"."""
     try:
-        from jax._src.core import trace_state_clean
-    except ImportError:  # pragma: no cover - a JAX that moved it: compile with XLA's defaults
+        from jax._src import core
+        from jax._src.interpreters.batching import BatchTrace
+    except ImportError:  # pragma: no cover - a JAX that moved them: compile with XLA's defaults
         return False
-    return trace_state_clean()
+    if core.trace_state_clean():
+        return True
+    trace = core.trace_ctx.trace
+    while isinstance(trace, BatchTrace):
+        trace = trace.parent_trace
+    return trace is core.eval_trace
 
 
 class _Deferred:
     """A jitted function that carries :func:`compiler_options` when it is called (or lowered) as a
-    top-level program and is a plain jit inside another program (traced into a user's ``jit``,
-    ``grad``, ``vmap`` ...). Both are built at first use, so that a module decorating its functions
+    top-level program (or under an eager ``vmap``) and is a plain jit inside another program
+    (traced into a user's ``jit``, ``scan``, ``grad`` ...). Both are built at first use, so that a module decorating its functions
     at import does not start JAX's backend. Forwards calls and the jitted function's attributes
     (``lower``, ``trace``, ``eval_shape`` ...)."""
 
@@ -105,8 +113,8 @@ def _with_options(jit_kwargs, options):
 
 def jit(fun=None, **jit_kwargs):
     """``jax.jit(fun, **jit_kwargs)`` compiled with :func:`compiler_options` (merged under any
-    ``compiler_options`` given, which win) when it runs as a top-level program; inside another
-    transformation a plain ``jax.jit``. Usable as ``@jit`` or ``@jit(static_argnames=...)``.
+    ``compiler_options`` given, which win) when it runs as a top-level program or under an eager
+    ``vmap``; inside another transformation a plain ``jax.jit``. Usable as ``@jit`` or ``@jit(static_argnames=...)``.
     Use it for the outermost program that calls jaxbeam (a batched loss and its gradient): the
     options of jaxbeam's own functions do not reach a program they are traced into."""
     if fun is None:

@@ -56,6 +56,43 @@ def test_nested_in_a_users_program_and_under_transformations():
     np.testing.assert_allclose(jax.vmap(f)(a[None], b[None])[0], ref, rtol=1e-13)
 
 
+def test_where_options_may_be_carried():
+    """Top level and eager vmap (the batched jit is bound at the top level): yes; inside a jit or
+    the tangent program of grad: no (JAX would refuse them)."""
+    seen = {}
+
+    def probe(tag):
+        def f(x):
+            seen[tag] = xla_options._top_level()
+            return x
+
+        return f
+
+    x = jnp.ones((2, 3))
+    probe("top")(x)
+    jax.vmap(probe("vmap"))(x)
+    jax.vmap(jax.vmap(probe("vmap of vmap")))(x)
+    jax.jit(probe("jit"))(x)
+    jax.grad(lambda y: jnp.sum(probe("grad")(y)))(x)
+    jax.vmap(jax.jit(probe("jit in vmap")))(x)
+    assert seen == {"top": True, "vmap": True, "vmap of vmap": True, "jit": False, "grad": False,
+                    "jit in vmap": False}
+
+
+def test_eager_vmap_of_simulate_equals_the_jitted_vmap():
+    """Under an eager vmap jaxbeam's rollout is compiled with its options (see the test above), inside
+    a user's jit without: the same tips."""
+    n = 20
+    scene0, _ = jb.case_scene("P1", n)
+    integ = jb.ExplicitLGVI(dt=2e-5, check_stability=False)
+
+    def tip(scale):
+        return jb.simulate(jb.Scene(scene0.rod, gravity=scene0.gravity * scale), integ, t1=10 * integ.dt).tip[-1]
+
+    g = jnp.linspace(1.0, 1.2, 16)
+    np.testing.assert_allclose(jax.vmap(tip)(g), jax.jit(jax.vmap(tip))(g), rtol=0, atol=1e-15)
+
+
 def test_jit_keywords_user_options_and_methods():
     @jb.jit(static_argnames="k")
     def scaled(x, k):
