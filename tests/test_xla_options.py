@@ -113,13 +113,16 @@ def test_jit_keywords_user_options_and_methods():
     assert float(Holder().twice(jnp.ones(()), 2)) == 2.0
 
 
-def test_rollout_same_whether_jaxbeam_compiles_it_or_the_user_does():
+@pytest.mark.parametrize("dtype, atol", [(jnp.float64, 1e-14), (jnp.float32, 1e-7)])
+def test_rollout_same_whether_jaxbeam_compiles_it_or_the_user_does(dtype, atol):
     """A top-level `simulate` (jaxbeam's options) and the same rollout traced into a user's plain
-    `jax.jit` agree to round-off, at a size where the options change the compiled program."""
+    `jax.jit` agree to round-off (tips in m, rod 0.05 m), at a size where the options change the
+    compiled program, in float64 and float32."""
     n = 160
-    scene, _ = jb.case_scene("P3", n)
+    scene, _ = jb.case_scene("P3", n, dtype=dtype)
     integ = jb.ExplicitLGVI(dt=2e-5 * 10 / n, check_stability=False)
     t1 = 20 * integ.dt
     top = jb.simulate(scene, integ, t1=t1).tip
     users = jax.jit(lambda s: jb.simulate(s, integ, t1=t1, throw=False).tip)(scene)
-    np.testing.assert_allclose(top, users, rtol=0, atol=1e-14)
+    assert top.dtype == dtype
+    np.testing.assert_allclose(top, users, rtol=0, atol=atol)
