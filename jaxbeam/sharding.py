@@ -30,8 +30,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from .xla_options import filter_jit
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from .xla_options import filter_jit
 
 __all__ = [
     "ShardedMap",
