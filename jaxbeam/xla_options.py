@@ -74,11 +74,12 @@ def _top_level() -> bool:
 
 
 class _Deferred:
-    """A jitted function that carries :func:`compiler_options` when it is called (or lowered) as a
-    top-level program (or under an eager ``vmap``) and is a plain jit inside another program
-    (traced into a user's ``jit``, ``scan``, ``grad`` ...). Both are built at first use, so that a module decorating its functions
-    at import does not start JAX's backend. Forwards calls and the jitted function's attributes
-    (``lower``, ``trace``, ``eval_shape`` ...)."""
+    """A jitted function that carries :func:`compiler_options` (and the caller's own) when it is
+    called or lowered as a top-level program (or under an eager ``vmap``), and is a plain jit
+    without any compiler options inside another program (traced into a ``jit``, ``scan``,
+    ``grad`` ..., where JAX refuses them). Both are built at first use, so that a module
+    decorating its functions at import does not start JAX's backend. Forwards calls and the jitted
+    function's attributes (``lower``, ``trace``, ``eval_shape`` ...)."""
 
     def __init__(self, make, fun):
         # name, docstring, __wrapped__ of fun, but not its __dict__ (a wrapped _Deferred's state)
@@ -88,8 +89,8 @@ class _Deferred:
 
     def _get(self):
         if self._plain is None:
-            self._plain = self._make({})
-            self._options = self._make(compiler_options()) if compiler_options() else self._plain
+            self._plain = self._make(None)
+            self._options = self._make(compiler_options())
         return self._options if _top_level() else self._plain
 
     def __call__(self, *args, **kwargs):
@@ -105,18 +106,22 @@ class _Deferred:
 
 
 def _with_options(jit_kwargs, options):
-    """``jit_kwargs`` with ``compiler_options`` = ``options`` updated by the caller's own."""
-    options = {**options, **(jit_kwargs.get("compiler_options") or {})}
+    """``jit_kwargs`` without compiler options (``options`` None: a jit nested in a program), or
+    with ``options`` updated by the caller's own ``compiler_options``."""
     rest = {k: v for k, v in jit_kwargs.items() if k != "compiler_options"}
+    if options is None:
+        return rest
+    options = {**options, **(jit_kwargs.get("compiler_options") or {})}
     return {**rest, "compiler_options": options} if options else rest
 
 
 def jit(fun=None, **jit_kwargs):
     """``jax.jit(fun, **jit_kwargs)`` compiled with :func:`compiler_options` (merged under any
     ``compiler_options`` given, which win) when it runs as a top-level program or under an eager
-    ``vmap``; inside another transformation a plain ``jax.jit``. Usable as ``@jit`` or ``@jit(static_argnames=...)``.
-    Use it for the outermost program that calls jaxbeam (a batched loss and its gradient): the
-    options of jaxbeam's own functions do not reach a program they are traced into."""
+    ``vmap``; inside another transformation a plain ``jax.jit``. Usable as ``@jit`` or
+    ``@jit(static_argnames=...)``. Use it for the outermost program that calls jaxbeam (a batched
+    loss and its gradient): the options of jaxbeam's own functions do not reach a program they are
+    traced into."""
     if fun is None:
         return functools.partial(jit, **jit_kwargs)
     return _Deferred(lambda options: jax.jit(fun, **_with_options(jit_kwargs, options)), fun)

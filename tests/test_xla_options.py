@@ -104,6 +104,8 @@ def test_jit_keywords_user_options_and_methods():
     lowered = jb.jit(_stacked_products, compiler_options={"xla_backend_optimization_level": 0})
     a = _stack()
     np.testing.assert_allclose(lowered(a, a), _stacked_products(a, a), rtol=1e-13)
+    # ... and dropped where JAX refuses options: nested in another jit
+    np.testing.assert_allclose(jax.jit(lowered)(a, a), _stacked_products(a, a), rtol=1e-13)
 
     class Holder:
         @jb.filter_jit
