@@ -4,6 +4,7 @@ and compiled peak memory against the number of steps, for each of ``simulate``'s
 ``False`` (every step's linearisation stored).
 
     python benchmarks/gradients.py [--quick] [--json PATH] [--n 10,40] [--threads K] [--plot-only]
+                                   [--integrators explicit_lgvi,generalized_alpha]
 
 ``--quick`` (under 3 minutes: N = 10, explicit 100/400/1600 steps and generalized-α 100 steps
 with ``True`` and ``"steps"``, generalized-α 25 steps with ``True``) is a smoke run; the default runs N = 10
@@ -97,6 +98,8 @@ def main():
     ap.add_argument("--plot-only", action="store_true", help="redraw the PNG from the --json records, run nothing")
     ap.add_argument("--n", default=None, help="element counts (explicit Δt = 2e-5·10/N, its stable step); "
                                               "default 10,40 (--quick: 10)")
+    ap.add_argument("--integrators", default="explicit_lgvi,generalized_alpha",
+                    help="which integrators to run (default both)")
     a = ap.parse_args()
     if a.plot_only:
         plot(json.loads(Path(a.json).read_text()), Path(a.json).with_suffix(".png"))
@@ -105,6 +108,11 @@ def main():
     B = jnp.array([[0.0, 0.0, 0.02], [0.01, 0.0, 0.02], [0.0, 0.01, 0.02], [0.0, 0.0, 0.01]])
     configs = [(n, "explicit_lgvi", jb.ExplicitLGVI(dt=2e-5 * 10 / n, check_stability=False)) for n in map(int, a.n.split(","))]
     configs += [(n, "generalized_alpha", jb.GeneralizedAlpha(1e-3, rho_inf=0.8)) for n in map(int, a.n.split(","))]
+    wanted = set(a.integrators.split(","))
+    unknown = wanted - {name for _, name, _ in configs}
+    if unknown:
+        ap.error(f"--integrators: unknown {sorted(unknown)}")
+    configs = [c for c in configs if c[1] in wanted]
     records = []
     for n, name, integ in configs:
         step_list = ([100, 400, 1600] if name == "explicit_lgvi" else [25, 100]) if a.quick else (

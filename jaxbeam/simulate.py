@@ -93,7 +93,7 @@ def _block_length(n):
     return min(divisors, key=lambda b: n // b + b) if divisors else int(math.ceil(r))
 
 
-def _scan_steps(body, carry, n, checkpoint, remat_steps=False):
+def _scan_steps(body, carry, n, checkpoint, remat_steps=False, keep=(NEWTON_SOLUTION,)):
     """Run ``body`` n times; how reverse mode stores the steps depends on ``checkpoint``:
 
     - ``False``: every step's linearisation is stored (memory ∝ n × a step's residuals);
@@ -102,8 +102,9 @@ def _scan_steps(body, carry, n, checkpoint, remat_steps=False):
       step linearisation per step, no extra Newton iterations);
     - ``True``: √n blocks, each rematerialised in reverse mode (memory ∝ √n; one extra forward
       rollout). ``remat_steps``: each step of a block is rematerialised too, keeping Newton
-      solutions, so a block's backward pass stores only the step inputs (explicit step 3.4–4.9×,
-      generalized-α 1.8–3× less memory, no slower).
+      solutions (and the values named in ``keep``), so a block's backward pass stores only the
+      step inputs and those (explicit step 3.4–4.9×, generalized-α 1.8–3× less memory, no
+      slower).
 
     Both checkpoints sit inside a scan, which already keeps XLA from merging a rematerialised
     step with the forward pass, so they are built with ``prevent_cse=False`` (JAX's advice for
@@ -111,8 +112,11 @@ def _scan_steps(body, carry, n, checkpoint, remat_steps=False):
     recomputed steps (explicit step, √-blocks: 2–4 % faster gradients)."""
     if n == 0:
         return carry
-    if checkpoint == "steps" or (checkpoint is True and remat_steps):
+    if checkpoint == "steps":
         body = jax.checkpoint(body, policy=_KEEP_SOLUTIONS, prevent_cse=False)
+    elif checkpoint is True and remat_steps:
+        policy = jax.checkpoint_policies.save_only_these_names(*keep)
+        body = jax.checkpoint(body, policy=policy, prevent_cse=False)
     run = lambda c, k: jax.lax.scan(lambda c, _: (body(c), None), c, None, length=k)[0]
     if checkpoint is not True or n < 16:
         return run(carry, n)
@@ -160,7 +164,7 @@ def _rollout(scene, integrator, state0, t0, chunk, n_chunks, checkpoint):
     def chunk_fn(c, _):
         state, aux, k, _, bad, unconv, coarse = c
         c = (state, aux, k, StepStats.ok(dtype), bad, unconv, coarse)
-        c = _scan_steps(one_step, c, chunk, checkpoint, integrator.remat_steps)
+        c = _scan_steps(one_step, c, chunk, checkpoint, integrator.remat_steps, integrator.remat_keep)
         return c, (c[0], c[3])
 
     cN, (states, stats) = jax.lax.scan(chunk_fn, c0, None, length=n_chunks)

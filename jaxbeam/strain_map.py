@@ -34,8 +34,15 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
 
 from .lie import _coeffs, _inv_coeff, _small, exp_so3, hat, log_so3, mm, mtm, mtv, mv
+
+#: Name of the strain map's logarithms θ and half-turn factors E = exp(θ/2) (the transcendental part
+#: of :func:`strain_geometry`), so that a rematerialised step can keep them
+#: (``jax.checkpoint_policies.save_only_these_names``) and recompute only the products and the
+#: linearisation from them (:attr:`jaxbeam.ExplicitLGVI.remat_keep`).
+STRAIN_GEOMETRY = "jaxbeam_strain_geometry"
 
 __all__ = ["StrainGeometry", "strain_geometry", "strain_pushforward", "strain_pullback", "strain_pullback_tangent"]
 
@@ -63,6 +70,7 @@ def strain_geometry(phi, R, h) -> StrainGeometry:
     lam = mtm(R[:-1], R[1:])
     theta = _vlog(lam)
     E = _vexp(0.5 * theta)
+    theta, E = checkpoint_name(theta, STRAIN_GEOMETRY), checkpoint_name(E, STRAIN_GEOMETRY)
     Rm = mm(R[:-1], E)
     d = (phi[1:] - phi[:-1]) / h[:, None]
     eps = mtv(Rm, d)

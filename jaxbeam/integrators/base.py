@@ -20,6 +20,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ..newton import NEWTON_SOLUTION
+
 __all__ = ["AbstractIntegrator", "StepStats"]
 
 
@@ -47,6 +49,12 @@ class AbstractIntegrator(eqx.Module):
     #: than storing the block's linearisations, as fast (``benchmarks/gradients.py``). An
     #: integrator whose solves are not so named should set it False.
     remat_steps: ClassVar[bool] = True
+    #: What a step rematerialised inside a √-block keeps (``jax.ad_checkpoint.checkpoint_name``
+    #: names): by default the converged Newton solutions; an integrator may add intermediate
+    #: values whose recomputation costs more than their storage (the explicit step: the strain
+    #: map's logarithms, ``strain_map.STRAIN_GEOMETRY``). ``checkpoint="steps"`` keeps the
+    #: solutions only (it stores every step, where the extra memory did not pay).
+    remat_keep: ClassVar[tuple[str, ...]] = (NEWTON_SOLUTION,)
 
     def check(self, scene, state) -> None:
         """Host-side validation before a rollout; raises ``ValueError`` naming the problem."""

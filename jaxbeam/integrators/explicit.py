@@ -17,15 +17,18 @@ Symplectic and momentum preserving, second order; conditionally stable (see
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
 
 from ..energy import applied_forces, dissipative_forces
 from ..lie import cayley, hat, mm, mtv
-from ..newton import newton_small
+from ..newton import NEWTON_SOLUTION, newton_small
 from ..rod import element_strains
 from ..scene import RodState
 from ..stability import explicit_stability_limit
+from ..strain_map import STRAIN_GEOMETRY
 from .base import AbstractIntegrator, StepStats
 
 __all__ = ["ExplicitLGVI"]
@@ -67,6 +70,10 @@ class ExplicitLGVI(AbstractIntegrator):
     max_iter: int = 20
     check_stability: bool = True
     newton_tol: float | None = None
+    #: Inside a √-block a recomputed step also keeps the strain map's logarithms (6 numbers per
+    #: element): its gradient ran 3–6 % faster for about 20 % more memory (N = 10, 40 and 160,
+    #: same-process A/B on one core; README, Gradients).
+    remat_keep: ClassVar[tuple[str, ...]] = (NEWTON_SOLUTION, STRAIN_GEOMETRY)
 
     def check(self, scene, state):
         if not self.dt > 0:
