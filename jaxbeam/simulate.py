@@ -74,10 +74,6 @@ def save_steps(dt, t0, ts):
     return k
 
 
-#: What a rematerialised step keeps: only the converged solutions of its Newton solves.
-_KEEP_SOLUTIONS = jax.checkpoint_policies.save_only_these_names(NEWTON_SOLUTION)
-
-
 def _aggregate(a: StepStats, b: StepStats):
     return StepStats(
         jnp.maximum(a.iterations, b.iterations), jnp.maximum(a.residual, b.residual), a.converged & b.converged
@@ -112,11 +108,9 @@ def _scan_steps(body, carry, n, checkpoint, remat_steps=False, keep=(NEWTON_SOLU
     recomputed steps (explicit step, √-blocks: 2–4 % faster gradients)."""
     if n == 0:
         return carry
-    if checkpoint == "steps":
-        body = jax.checkpoint(body, policy=_KEEP_SOLUTIONS, prevent_cse=False)
-    elif checkpoint is True and remat_steps:
-        policy = jax.checkpoint_policies.save_only_these_names(*keep)
-        body = jax.checkpoint(body, policy=policy, prevent_cse=False)
+    if checkpoint == "steps" or (checkpoint is True and remat_steps):
+        names = (NEWTON_SOLUTION,) if checkpoint == "steps" else keep
+        body = jax.checkpoint(body, policy=jax.checkpoint_policies.save_only_these_names(*names), prevent_cse=False)
     run = lambda c, k: jax.lax.scan(lambda c, _: (body(c), None), c, None, length=k)[0]
     if checkpoint is not True or n < 16:
         return run(carry, n)
