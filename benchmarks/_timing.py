@@ -28,11 +28,15 @@ def confine_threads(argv):
     return len(os.sched_getaffinity(0))
 
 
-def compile_and_time(fn, arg, repeat=3, xla_defaults=False):
+def compile_and_time(fn, arg, repeat=3, xla_defaults=False, options=None):
     """``(compile_s, best_run_s, output, compiled)`` for the jitted ``fn`` applied to ``arg``;
-    ``xla_defaults``: a plain ``jax.jit`` (XLA's default options) instead of ``jaxbeam.jit``."""
+    ``xla_defaults``: a plain ``jax.jit`` (XLA's default options) instead of ``jaxbeam.jit``;
+    ``options``: a ``jax.jit`` with exactly these compiler options."""
     t0 = time.perf_counter()
-    compiled = (jax.jit if xla_defaults else jb.jit)(fn).lower(arg).compile()
+    if options is not None:
+        compiled = jax.jit(fn, compiler_options=options).lower(arg).compile()
+    else:
+        compiled = (jax.jit if xla_defaults else jb.jit)(fn).lower(arg).compile()
     compile_s = time.perf_counter() - t0
     best, out = np.inf, None
     for _ in range(repeat):
@@ -42,14 +46,17 @@ def compile_and_time(fn, arg, repeat=3, xla_defaults=False):
     return compile_s, best, out, compiled
 
 
-def time_interleaved(fns, arg, repeat=5, budget_s=2.0, xla_defaults=()):
+def time_interleaved(fns, arg, repeat=5, budget_s=2.0, xla_defaults=(), options=None):
     """Compile each of ``fns`` (:func:`compile_and_time`, one run), then time them interleaved —
     f, g, f, g, … — keeping each one's best, so that drift on a shared machine moves all of them
     alike and their ratios hold. At least ``repeat`` rounds, more for short programs (up to 50,
     about ``budget_s`` seconds), since the best of few runs of a millisecond program scatters.
-    ``xla_defaults``: indices of ``fns`` compiled with a plain ``jax.jit``.
+    ``xla_defaults``: indices of ``fns`` compiled with a plain ``jax.jit``; ``options``: ``{index:
+    compiler options}`` for those compiled with exactly the options given.
     Returns ``[(compile_s, best_run_s, compiled), ...]`` in the order of ``fns``."""
-    out = [list(compile_and_time(fn, arg, repeat=1, xla_defaults=i in xla_defaults)) for i, fn in enumerate(fns)]
+    options = options or {}
+    out = [list(compile_and_time(fn, arg, repeat=1, xla_defaults=i in xla_defaults, options=options.get(i)))
+           for i, fn in enumerate(fns)]
     rounds = int(min(50, max(repeat, budget_s / sum(o[1] for o in out))))
     for _ in range(rounds):
         for o in out:

@@ -47,6 +47,9 @@ FULL = [
     ("generalized_alpha", 40, 16, 25, "forward"),
 ]
 QUICK = [FULL[0], FULL[1], FULL[3], FULL[5], FULL[8]]
+#: jaxbeam's options before the emitter and copy-insertion options were added (the third program
+#: timed: what those two add on their own)
+YNN_ONLY = {"xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_DOT"}
 
 
 def program(integrator, n, batch, steps, kind):
@@ -69,16 +72,19 @@ def main():
     records = []
     for integrator, n, batch, steps, kind in (QUICK if a.quick else FULL):
         fn, arg = program(integrator, n, batch, steps, kind)
-        (cd, td, pd), (cj, tj, pj) = time_interleaved((fn, fn), arg, repeat=5, xla_defaults=(0,))
+        (cd, td, pd), (cy, ty, py), (cj, tj, pj) = time_interleaved(
+            (fn, fn, fn), arg, repeat=5, xla_defaults=(0,), options={1: YNN_ONLY})
         diff = max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(jax.tree.leaves(pd(arg)), jax.tree.leaves(pj(arg))))
         rec = dict(case=f"{integrator} N={n} batch={batch or 1} {kind}", integrator=integrator, n_elements=n,
                    batch=batch or 1, n_steps=steps, program=kind, default_s=td, jaxbeam_s=tj, speedup=td / tj,
                    compile_default_s=cd, compile_jaxbeam_s=cj, max_abs_diff=diff,
+                   ynn_only_s=ty, compile_ynn_only_s=cy, speedup_over_ynn_only=ty / tj,
                    ynn_fusions_default=pd.as_text().count('"__ynn_fusion"'),
                    ynn_fusions_jaxbeam=pj.as_text().count('"__ynn_fusion"'),
                    compiler_options=dict(jb.compiler_options()), cpu_threads=CPU_THREADS)
         records.append(rec)
-        print(f"{rec['case']:45s} default {td:8.4f} s  jaxbeam {tj:8.4f} s  speedup {td / tj:5.2f}  "
+        print(f"{rec['case']:45s} default {td:8.4f} s  YNN only {ty:8.4f} s  jaxbeam {tj:8.4f} s  speedup {td / tj:5.2f}"
+              f" ({ty / tj:4.2f} over YNN only; compile {cd:5.1f} / {cy:5.1f} / {cj:5.1f} s)  "
               f"(YNNPACK calls {rec['ynn_fusions_default']} -> {rec['ynn_fusions_jaxbeam']}, max |diff| {diff:.1e})",
               flush=True)
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)

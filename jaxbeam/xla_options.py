@@ -12,16 +12,27 @@ measured on one core (``python benchmarks/xla_options.py``): explicit LGVI N = 1
 faster, a batch of 16 P3 rollouts (N = 20) 2.2×, 64 of them 2.5×, batches of 16 and 64
 loss-and-gradient calls (N = 40) 3.0× and 2.7×, generalized-α 1.15–1.4×; results equal to round-off.
 
+Two more options, measured the same way (same process, one core, interleaved against the YNNPACK
+option alone, results equal to round-off; ``benchmarks/xla_options.py`` times both): XLA's classic
+LLVM emitters for the fused kernels (``xla_cpu_use_fusion_emitters=False``) instead of the MLIR
+fusion emitters, and region analysis in copy insertion (fewer loop-carried copies). Together:
+compilation 20–45 % faster (explicit rollout 2.5–4.5 → 2.0–2.4 s, its √-checkpointed gradient
+7.5–10.8 → 5.6–7.5 s, generalized-α 10–14 → 7–8 s), the explicit step's gradients 2–10 % faster
+(its forward unchanged to 1–4 %), batches of explicit rollouts and of loss-and-gradient calls 7–10 %
+faster, generalized-α unchanged (±2 %). The suite's programs compile faster too
+(``tests/conftest.py`` sets the emitters' flag for the tests).
+
 Options passed to one compilation apply to that program only: a jaxbeam function called inside a
 user's ``jax.jit`` is compiled as part of the user's program, with the user's options. Hence
 :func:`jit` and :func:`filter_jit` (``jax.jit`` / ``equinox.filter_jit`` plus these options) for
-the user's outermost program; or set ``XLA_FLAGS=--xla_cpu_experimental_ynn_fusion_type=-REDUCE``
-for the whole process before JAX starts.
+the user's outermost program; or set them for the whole process before JAX starts
+(``XLA_FLAGS="--xla_cpu_experimental_ynn_fusion_type=-REDUCE --xla_cpu_use_fusion_emitters=false
+--xla_cpu_copy_insertion_use_region_analysis=true"``).
 
 The options are decided at the first compilation, not at import (importing jaxbeam does not start
-JAX's backend): none when ``XLA_FLAGS`` already sets the YNNPACK fusion types (the user's choice
-stands), when ``JAXBEAM_XLA_DEFAULTS=1`` is set, or when the installed jaxlib does not know the
-option (older versions, which have no YNNPACK fusions either)."""
+JAX's backend), one by one: an option is left out when ``XLA_FLAGS`` names it (the user's choice
+stands) or when the installed jaxlib rejects it (older versions have no YNNPACK fusions either);
+``JAXBEAM_XLA_DEFAULTS=1`` turns them all off."""
 
 from __future__ import annotations
 
@@ -35,24 +46,32 @@ import numpy as np
 __all__ = ["compiler_options", "jit", "filter_jit"]
 
 _YNN_TYPES = "xla_cpu_experimental_ynn_fusion_type"
-#: YNNPACK keeps the matrix products (its fast case) and leaves reductions to XLA's own loops.
-_OPTIONS = {_YNN_TYPES: "LIBRARY_FUSION_TYPE_DOT"}
+_FUSION_EMITTERS = "xla_cpu_use_fusion_emitters"
+_REGION_COPIES = "xla_cpu_copy_insertion_use_region_analysis"
+#: Each option is applied unless ``XLA_FLAGS`` names it (the user's choice stands) or this jaxlib
+#: rejects it. YNNPACK keeps the matrix products (its fast case) and leaves reductions to XLA's
+#: own loops; the fused kernels are emitted by XLA's classic LLVM emitters instead of the newer
+#: MLIR fusion emitters; copy insertion uses its region analysis (fewer loop-carried copies).
+_OPTIONS = {_YNN_TYPES: "LIBRARY_FUSION_TYPE_DOT", _FUSION_EMITTERS: False, _REGION_COPIES: True}
+
+
+def _accepted(name, value) -> bool:
+    try:  # older or newer JAX versions reject an unknown option (or jit's keyword)
+        jax.jit(lambda x: x + 1, compiler_options={name: value}).lower(np.float32(0)).compile()
+    except Exception:  # noqa: BLE001 - any rejection means: leave this option at XLA's default
+        return False
+    return True
 
 
 @functools.cache
 def compiler_options() -> dict:
     """The compiler options jaxbeam compiles its programs with (one cached ``dict``: read it, do
-    not change it). Empty if ``XLA_FLAGS`` sets the YNNPACK fusion types, if
-    ``JAXBEAM_XLA_DEFAULTS=1``, or if this JAX does not accept the option."""
+    not change it). Empty if ``JAXBEAM_XLA_DEFAULTS=1``; an option that ``XLA_FLAGS`` names, or
+    that this JAX does not accept, is left out."""
     if os.environ.get("JAXBEAM_XLA_DEFAULTS", "") not in ("", "0"):
         return {}
-    if _YNN_TYPES in os.environ.get("XLA_FLAGS", ""):
-        return {}
-    try:  # probe once: older JAX versions reject the unknown option (or jit's keyword)
-        jax.jit(lambda x: x + 1, compiler_options=_OPTIONS).lower(np.float32(0)).compile()
-    except Exception:  # noqa: BLE001 - any rejection means: compile with XLA's defaults
-        return {}
-    return dict(_OPTIONS)
+    flags = os.environ.get("XLA_FLAGS", "")
+    return {k: v for k, v in _OPTIONS.items() if k not in flags and _accepted(k, v)}
 
 
 def _top_level() -> bool:

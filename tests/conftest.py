@@ -11,6 +11,11 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     # 211 → 186 s, one core each)
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
+if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+    # as jaxbeam compiles its own programs (jaxbeam.xla_options): the classic LLVM emitters compile
+    # the suite's programs faster (tests/test_gradients.py 79 → 51 s on one core)
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+
 import jax
 
 jax.config.update("jax_enable_x64", True)

@@ -25,11 +25,14 @@ def test_options_decided_from_the_environment(monkeypatch):
     monkeypatch.delenv("JAXBEAM_XLA_DEFAULTS", raising=False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0")
     opts = decide()
-    if not opts:
+    if YNN not in opts:
         pytest.skip("this jaxlib has no YNNPACK fusion option")
-    assert opts == {YNN: "LIBRARY_FUSION_TYPE_DOT"}
-    monkeypatch.setenv("XLA_FLAGS", f"--{YNN}=-REDUCE")  # the user's own choice stands
-    assert decide() == {}
+    assert opts[YNN] == "LIBRARY_FUSION_TYPE_DOT"
+    assert opts.items() <= xla_options._OPTIONS.items()  # each one jaxbeam's, unless rejected
+    monkeypatch.setenv("XLA_FLAGS", f"--{YNN}=-REDUCE --xla_cpu_use_fusion_emitters=true")
+    left = decide()  # the user's own choices stand, the other options remain
+    assert YNN not in left and "xla_cpu_use_fusion_emitters" not in left
+    assert left == {k: v for k, v in opts.items() if k not in (YNN, "xla_cpu_use_fusion_emitters")}
     monkeypatch.setenv("XLA_FLAGS", "")
     monkeypatch.setenv("JAXBEAM_XLA_DEFAULTS", "1")
     assert decide() == {}
