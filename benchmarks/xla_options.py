@@ -1,5 +1,7 @@
 """What jaxbeam's compiler options (:mod:`jaxbeam.xla_options`) buy: the same programs compiled
-with a plain ``jax.jit`` (XLA's defaults) and with ``jaxbeam.jit``, timed interleaved in one process.
+with a plain ``jax.jit`` (XLA's defaults), with the YNNPACK reductions option alone (jaxbeam's
+options before the emitter and copy-insertion ones) and with ``jaxbeam.jit``, timed interleaved in
+one process.
 
     python benchmarks/xla_options.py [--quick] [--json PATH] [--threads K]
 
@@ -11,8 +13,9 @@ one rod at N = 160 and a batch of 16 at N = 40. ``--quick`` (under 3 minutes) ru
 
 Records (case, integrator, n_elements, batch, n_steps, program, default_s, jaxbeam_s, speedup,
 compile_default_s, compile_jaxbeam_s, max_abs_diff, ynn_fusions_default, ynn_fusions_jaxbeam,
-compiler_options, cpu_threads) go to ``benchmarks/results/xla_options.json``. ``speedup`` is
-default_s / jaxbeam_s (best of 5–50 interleaved rounds each); ``ynn_fusions_*`` count the YNNPACK
+compiler_options, cpu_threads, ynn_only_s, compile_ynn_only_s, speedup_over_ynn_only) go to
+``benchmarks/results/xla_options.json``. ``speedup`` is default_s / jaxbeam_s, ``speedup_over_ynn_only``
+ynn_only_s / jaxbeam_s (best of 5–50 interleaved rounds each); ``ynn_fusions_*`` count the YNNPACK
 library calls in each compiled program; ``max_abs_diff`` compares their outputs."""
 
 import argparse

@@ -12,15 +12,16 @@ measured on one core (``python benchmarks/xla_options.py``): explicit LGVI N = 1
 faster, a batch of 16 P3 rollouts (N = 20) 2.2×, 64 of them 2.5×, batches of 16 and 64
 loss-and-gradient calls (N = 40) 3.0× and 2.7×, generalized-α 1.15–1.4×; results equal to round-off.
 
-Two more options, measured the same way (same process, one core, interleaved against the YNNPACK
-option alone, results equal to round-off; ``benchmarks/xla_options.py`` times both): XLA's classic
+Two more options, measured the same way (``python benchmarks/xla_options.py --threads 1``, the
+programs also compiled with the YNNPACK option alone, results equal to round-off): XLA's classic
 LLVM emitters for the fused kernels (``xla_cpu_use_fusion_emitters=False``) instead of the MLIR
-fusion emitters, and region analysis in copy insertion (fewer loop-carried copies). Together:
-compilation 20–45 % faster (explicit rollout 2.5–4.5 → 2.0–2.4 s, its √-checkpointed gradient
-7.5–10.8 → 5.6–7.5 s, generalized-α 10–14 → 7–8 s), the explicit step's gradients 2–10 % faster
-(its forward unchanged to 1–4 %), batches of explicit rollouts and of loss-and-gradient calls 7–10 %
-faster, generalized-α unchanged (±2 %). The suite's programs compile faster too
-(``tests/conftest.py`` sets the emitters' flag for the tests).
+fusion emitters, and region analysis in copy insertion (fewer loop-carried copies). Together they
+compile 18–42 % faster (single explicit rollouts 2.5 → 1.8–1.9 s, batches 3.8–4.0 → 2.3 s, batched
+explicit loss-and-gradients 9.0–9.3 → 7.5 s, generalized-α 8.3–11.9 → 6.8–9.0 s) and run
+1.00–1.12× as fast (batches of explicit rollouts 1.06–1.10×, of explicit loss-and-gradients
+1.09–1.12×, generalized-α 0.99–1.05×); single-core explicit gradients with √-checkpoints 2–10 %
+faster (README, Compiling your own programs). ``tests/conftest.py`` sets the emitters' flag for the
+suite's programs too.
 
 Options passed to one compilation apply to that program only: a jaxbeam function called inside a
 user's ``jax.jit`` is compiled as part of the user's program, with the user's options. Hence
