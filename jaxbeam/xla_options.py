@@ -101,16 +101,20 @@ class _Deferred:
     decorating its functions at import does not start JAX's backend. Forwards calls and the jitted
     function's attributes (``lower``, ``trace``, ``eval_shape`` ...)."""
 
-    def __init__(self, make, fun):
+    def __init__(self, make, fun, own_options=False):
         # name, docstring, __wrapped__ of fun, but not its __dict__ (a wrapped _Deferred's state)
         functools.update_wrapper(self, fun, updated=())
         self._make = make
+        self._own = own_options
         self._plain = self._options = None
 
     def _get(self):
         if self._plain is None:
             self._plain = self._make(None)
-            self._options = self._make(compiler_options())
+            options = compiler_options()
+            # no options at all: one jit serves both (a function used at the top level and nested
+            # is then traced once, not once per jit object)
+            self._options = self._make(options) if (options or self._own) else self._plain
         return self._options if _top_level() else self._plain
 
     def __call__(self, *args, **kwargs):
@@ -144,11 +148,13 @@ def jit(fun=None, **jit_kwargs):
     traced into."""
     if fun is None:
         return functools.partial(jit, **jit_kwargs)
-    return _Deferred(lambda options: jax.jit(fun, **_with_options(jit_kwargs, options)), fun)
+    return _Deferred(lambda options: jax.jit(fun, **_with_options(jit_kwargs, options)), fun,
+                     bool(jit_kwargs.get("compiler_options")))
 
 
 def filter_jit(fun=None, **jit_kwargs):
     """``equinox.filter_jit(fun, **jit_kwargs)`` compiled with :func:`compiler_options`, as :func:`jit`."""
     if fun is None:
         return functools.partial(filter_jit, **jit_kwargs)
-    return _Deferred(lambda options: eqx.filter_jit(fun, **_with_options(jit_kwargs, options)), fun)
+    return _Deferred(lambda options: eqx.filter_jit(fun, **_with_options(jit_kwargs, options)), fun,
+                     bool(jit_kwargs.get("compiler_options")))

@@ -131,3 +131,25 @@ def test_rollout_same_whether_jaxbeam_compiles_it_or_the_user_does(dtype, atol):
     users = jax.jit(lambda s: jb.simulate(s, integ, t1=t1, throw=False).tip)(scene)
     assert top.dtype == dtype
     np.testing.assert_allclose(top, users, rtol=0, atol=atol)
+
+
+def test_without_options_one_jit_serves_top_level_and_nested(monkeypatch):
+    """With no compiler options at all (JAXBEAM_XLA_DEFAULTS=1, or a jaxlib that rejects them) a
+    function used at the top level and inside another program is traced once, not once per jit."""
+    monkeypatch.setattr(xla_options, "compiler_options", lambda: {})
+    traces = []
+
+    @jb.jit
+    def double(x):
+        traces.append(1)
+        return 2 * x
+
+    x = jnp.ones(3)
+    double(x)
+    jax.jit(lambda y: double(y) + 1)(x)
+    assert len(traces) == 1
+    # the caller's own options still make a separate top-level jit
+    own = jb.jit(lambda y: 3 * y, compiler_options={"xla_backend_optimization_level": 0})
+    np.testing.assert_allclose(own(x), 3 * x)
+    np.testing.assert_allclose(jax.jit(own)(x), 3 * x)
+    assert own._options is not own._plain
