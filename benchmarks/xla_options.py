@@ -8,7 +8,8 @@ one process.
 Programs (case P3, the field's control points as input, as in ``benchmarks/gradients.py``; explicit
 LGVI at its stable step Δt = 2e-5·10/N, generalized-α Δt = 1e-3): single forward rollouts at
 N = 40, 160 and 320 elements; batches (``vmap``) of 16 and 64 forward rollouts at N = 20; batches of
-16 and 64 loss-and-gradient calls at N = 40 (a multi-start design search); generalized-α forward,
+16 and 64 loss-and-gradient calls at N = 40 (a multi-start design search); one rod's
+loss-and-gradient (√-checkpointed) at N = 40, 1600 steps and N = 10, 6400 steps; generalized-α forward,
 one rod at N = 160 and a batch of 16 at N = 40. ``--quick`` (under 3 minutes) runs a subset.
 
 Records (case, integrator, n_elements, batch, n_steps, program, default_s, jaxbeam_s, speedup,
@@ -46,10 +47,12 @@ FULL = [
     ("explicit_lgvi", 20, 64, 400, "forward"),
     ("explicit_lgvi", 40, 16, 200, "loss_and_grad"),
     ("explicit_lgvi", 40, 64, 200, "loss_and_grad"),
+    ("explicit_lgvi", 40, 0, 1600, "loss_and_grad"),
+    ("explicit_lgvi", 10, 0, 6400, "loss_and_grad"),
     ("generalized_alpha", 160, 0, 25, "forward"),
     ("generalized_alpha", 40, 16, 25, "forward"),
 ]
-QUICK = [FULL[0], FULL[1], FULL[3], FULL[5], FULL[8]]
+QUICK = [FULL[0], FULL[1], FULL[3], FULL[5], FULL[10]]
 #: jaxbeam's options before the emitter and copy-insertion options were added (the third program
 #: timed: what those two add on their own)
 YNN_ONLY = {"xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_DOT"}

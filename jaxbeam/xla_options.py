@@ -16,12 +16,12 @@ Two more options, measured the same way (``python benchmarks/xla_options.py --th
 programs also compiled with the YNNPACK option alone, results equal to round-off): XLA's classic
 LLVM emitters for the fused kernels (``xla_cpu_use_fusion_emitters=False``) instead of the MLIR
 fusion emitters, and region analysis in copy insertion (fewer loop-carried copies). Together they
-compile 18–42 % faster (single explicit rollouts 2.5 → 1.8–1.9 s, batches 3.8–4.0 → 2.3 s, batched
-explicit loss-and-gradients 9.0–9.3 → 7.5 s, generalized-α 8.3–11.9 → 6.8–9.0 s) and run
-1.00–1.12× as fast (batches of explicit rollouts 1.06–1.10×, of explicit loss-and-gradients
-1.09–1.12×, generalized-α 0.99–1.05×); single-core explicit gradients with √-checkpoints 2–10 %
-faster (README, Compiling your own programs). ``tests/conftest.py`` sets the emitters' flag for the
-suite's programs too.
+compile 10–45 % faster (two runs: single explicit rollouts 2.5–3.4 → 1.8–2.5 s, batches 3.8–4.5 →
+2.3–2.7 s, explicit loss-and-gradients 8.6–10.8 → 7.2–8.3 s, generalized-α 8.3–14.9 → 6.8–12.2 s),
+and run batched explicit programs 1.04–1.11× as fast, single explicit gradients 0.97–1.12× (mostly
+1.04–1.07× in same-process A/Bs), forwards and generalized-α 0.98–1.05× (README, Compiling your own
+programs). ``tests/conftest.py`` sets the emitters' flag for the suite's programs too (a fresh
+clone's suite: 10 min instead of 16–26).
 
 Options passed to one compilation apply to that program only: a jaxbeam function called inside a
 user's ``jax.jit`` is compiled as part of the user's program, with the user's options. Hence
