@@ -26,9 +26,9 @@ clone's suite: 10 min instead of 16–26).
 Options passed to one compilation apply to that program only: a jaxbeam function called inside a
 user's ``jax.jit`` is compiled as part of the user's program, with the user's options. Hence
 :func:`jit` and :func:`filter_jit` (``jax.jit`` / ``equinox.filter_jit`` plus these options) for
-the user's outermost program; or set them for the whole process before JAX starts
-(``XLA_FLAGS="--xla_cpu_experimental_ynn_fusion_type=-REDUCE --xla_cpu_use_fusion_emitters=false
---xla_cpu_copy_insertion_use_region_analysis=true"``).
+the user's outermost program; or set them for the whole process in ``XLA_FLAGS`` before JAX starts
+(``--xla_cpu_experimental_ynn_fusion_type=-REDUCE``, ``--xla_cpu_use_fusion_emitters=false``,
+``--xla_cpu_copy_insertion_use_region_analysis=true``, space-separated on one line).
 
 The options are decided at the first compilation, not at import (importing jaxbeam does not start
 JAX's backend), one by one: an option is left out when ``XLA_FLAGS`` names it (the user's choice
