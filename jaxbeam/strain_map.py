@@ -38,7 +38,7 @@ from jax.ad_checkpoint import checkpoint_name
 
 from .lie import _coeffs, _inv_coeff, _small, exp_so3, hat, log_so3, mm, mtm, mtv, mv
 
-#: Name of the strain map's logarithms θ and half-turn factors E = exp(θ/2) (the transcendental part
+#: Name of the strain map's logarithms θ and half rotations E = exp(θ/2) (the transcendental part
 #: of :func:`strain_geometry`), so that a rematerialised step can keep them
 #: (``jax.checkpoint_policies.save_only_these_names``) and recompute only the products and the
 #: linearisation from them (:attr:`jaxbeam.ExplicitLGVI.remat_keep`).

@@ -16,7 +16,7 @@ Two more options, measured the same way (``python benchmarks/xla_options.py --th
 programs also compiled with the YNNPACK option alone, results equal to round-off): XLA's classic
 LLVM emitters for the fused kernels (``xla_cpu_use_fusion_emitters=False``) instead of the MLIR
 fusion emitters, and region analysis in copy insertion (fewer loop-carried copies). Together they
-compile 10–45 % faster (two runs: single explicit rollouts 2.5–3.4 → 1.8–2.5 s, batches 3.8–4.5 →
+compile 6–43 % faster (two runs: single explicit rollouts 2.5–3.4 → 1.8–2.5 s, batches 3.8–4.5 →
 2.3–2.7 s, explicit loss-and-gradients 8.6–10.8 → 7.2–8.3 s, generalized-α 8.3–14.9 → 6.8–12.2 s),
 and run batched explicit programs 1.04–1.11× as fast, single explicit gradients 0.97–1.12× (mostly
 1.04–1.07× in same-process A/Bs), forwards and generalized-α 0.98–1.05× (README, Compiling your own

@@ -70,9 +70,9 @@ class ExplicitLGVI(AbstractIntegrator):
     max_iter: int = 20
     check_stability: bool = True
     newton_tol: float | None = None
-    #: Inside a √-block a recomputed step also keeps the strain map's logarithms (6 numbers per
-    #: element): its gradient ran 3–6 % faster for about 20 % more memory (N = 10, 40 and 160,
-    #: same-process A/B on one core; README, Gradients).
+    #: Inside a √-block a recomputed step also keeps the strain map's logarithms θ and half
+    #: rotations exp(θ/2) (3 + 9 numbers per element): its gradient ran 3–6 % faster for about
+    #: 20 % more memory (N = 10, 40 and 160, same-process A/B on one core; README, Gradients).
     remat_keep: ClassVar[tuple[str, ...]] = (NEWTON_SOLUTION, STRAIN_GEOMETRY)
 
     def check(self, scene, state):
