@@ -44,6 +44,10 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from .compilation_cache import enable_compilation_cache
+
+enable_compilation_cache()  # a second run of the same program reads it from disk (opt-out: see the module)
+
 __all__ = ["compiler_options", "jit", "filter_jit"]
 
 _YNN_TYPES = "xla_cpu_experimental_ynn_fusion_type"
