@@ -1,106 +1,183 @@
-"""jaxbeam: differentiable geometrically exact 3D beams (Simo–Reissner / Cosserat rods) in JAX."""
+"""jaxbeam: differentiable geometrically exact 3D beams (Simo–Reissner / Cosserat rods) in JAX.
 
-from . import lie as lie
-from .boundary import (
-    AbstractBoundary as AbstractBoundary,
-    AbstractLoad as AbstractLoad,
-    Clamped as Clamped,
-    DistributedForce as DistributedForce,
-    DistributedTorque as DistributedTorque,
-    EndForce as EndForce,
-    EndMoment as EndMoment,
-    Free as Free,
-    KeyframeMotion as KeyframeMotion,
-    Pinned as Pinned,
-)
-from .diagnostics import (
-    Energies as Energies,
-    angular_momentum as angular_momentum,
-    deformed_length as deformed_length,
-    energies as energies,
-    field_power as field_power,
-    linear_momentum as linear_momentum,
-    load_power as load_power,
-    momentum_scales as momentum_scales,
-)
-from .energy import (
-    applied_forces as applied_forces,
-    dissipative_forces as dissipative_forces,
-    elastic_energy as elastic_energy,
-    elastic_forces as elastic_forces,
-    internal_forces as internal_forces,
-    kinetic_energy as kinetic_energy,
-    load_forces as load_forces,
-    magnetic_forces as magnetic_forces,
-    potential_energy as potential_energy,
-    pullback_forces as pullback_forces,
-)
-from .strain_map import (
-    StrainGeometry as StrainGeometry,
-    strain_geometry as strain_geometry,
-    strain_pullback as strain_pullback,
-    strain_pullback_tangent as strain_pullback_tangent,
-    strain_pushforward as strain_pushforward,
-)
-from .fields import (
-    AbstractField as AbstractField,
-    DipoleSource as DipoleSource,
-    FunctionField as FunctionField,
-    GradientField as GradientField,
-    PiecewiseLinearField as PiecewiseLinearField,
-    SplineField as SplineField,
-    SumField as SumField,
-    UniformField as UniformField,
-)
-from .integrators import AbstractIntegrator as AbstractIntegrator, ExplicitLGVI as ExplicitLGVI, StepStats as StepStats
-from .integrators import GeneralizedAlpha as GeneralizedAlpha, ImplicitMidpoint as ImplicitMidpoint
-from .integrators import DiffraxSolution as DiffraxSolution, simulate_diffrax as simulate_diffrax
-from .rod import (
-    CircularSection as CircularSection,
-    Material as Material,
-    RectangularSection as RectangularSection,
-    Rod as Rod,
-    TubeSection as TubeSection,
-    arc_centreline as arc_centreline,
-    element_strains as element_strains,
-    seed_tensor as seed_tensor,
-    standard_tensor as standard_tensor,
-)
-from . import constraints as constraints
-from .constraints import Inextensible as Inextensible
-from .scene import Drag as Drag, KelvinVoigt as KelvinVoigt, RodState as RodState, Scene as Scene
-from .simulate import SimulationError as SimulationError, Solution as Solution, simulate as simulate
-from .stability import (
-    StabilityEstimate as StabilityEstimate,
-    explicit_stability_limit as explicit_stability_limit,
-    highest_frequency as highest_frequency,
-)
+The package imports lazily (PEP 562): ``import jaxbeam`` loads no submodule and does not import
+JAX, so the command line answers ``jaxbeam --help`` at once. ``jaxbeam.X`` and
+``from jaxbeam import X`` import the submodule that defines ``X`` on first use (:data:`_EXPORTS`
+maps each public name to it); submodules (``jaxbeam.lie``, ``jaxbeam.scenefile`` ...) are
+reachable as attributes the same way. To export a new name, add one entry to :data:`_EXPORTS`.
 
-from .cases import case_scene as case_scene, cases_dir as cases_dir, load_case as load_case
-from .statics import (
-    Modes as Modes,
-    StaticPath as StaticPath,
-    StaticResult as StaticResult,
-    arclength_path as arclength_path,
-    StaticSolveError as StaticSolveError,
-    natural_modes as natural_modes,
-    solve_static as solve_static,
-    static_sweep as static_sweep,
-    tangent_stiffness as tangent_stiffness,
-)
-from .scenefile import SceneFileError as SceneFileError, SceneSpec as SceneSpec, load_scene as load_scene, save_scene as save_scene
-from .results import load_results as load_results, run_to_file as run_to_file
-from . import sharding as sharding
-from .sharding import (
-    batch_simulate as batch_simulate,
-    batch_static as batch_static,
-    batch_value_and_grad as batch_value_and_grad,
-    init_distributed as init_distributed,
-    sharded_map as sharded_map,
-    sharded_vmap as sharded_vmap,
-)
-from .planar import PlanarLGVI as PlanarLGVI, check_planar as check_planar
-from . import xla_options as xla_options
-from .xla_options import compiler_options as compiler_options, filter_jit as filter_jit, jit as jit
+Nothing here has to run before JAX starts: the XLA compiler options of :mod:`jaxbeam.xla_options`
+are passed to each compilation (decided at the first one), not set through ``XLA_FLAGS``.
+"""
+
+import importlib
+import sys
+import types
 
 __version__ = "0.1.0"
+
+#: public name -> submodule (relative to the package) that defines it. A name mapped to itself
+#: (``"lie": "lie"``) where the submodule has no attribute of that name is the submodule.
+_EXPORTS = {
+    # submodules exported as namespaces
+    "lie": "lie",
+    "constraints": "constraints",
+    "sharding": "sharding",
+    "xla_options": "xla_options",
+    # boundary conditions and loads
+    "AbstractBoundary": "boundary",
+    "AbstractLoad": "boundary",
+    "Clamped": "boundary",
+    "DistributedForce": "boundary",
+    "DistributedTorque": "boundary",
+    "EndForce": "boundary",
+    "EndMoment": "boundary",
+    "Free": "boundary",
+    "KeyframeMotion": "boundary",
+    "Pinned": "boundary",
+    # diagnostics
+    "Energies": "diagnostics",
+    "angular_momentum": "diagnostics",
+    "deformed_length": "diagnostics",
+    "energies": "diagnostics",
+    "field_power": "diagnostics",
+    "linear_momentum": "diagnostics",
+    "load_power": "diagnostics",
+    "momentum_scales": "diagnostics",
+    # energies and forces
+    "applied_forces": "energy",
+    "dissipative_forces": "energy",
+    "elastic_energy": "energy",
+    "elastic_forces": "energy",
+    "internal_forces": "energy",
+    "kinetic_energy": "energy",
+    "load_forces": "energy",
+    "magnetic_forces": "energy",
+    "potential_energy": "energy",
+    "pullback_forces": "energy",
+    # strain map
+    "StrainGeometry": "strain_map",
+    "strain_geometry": "strain_map",
+    "strain_pullback": "strain_map",
+    "strain_pullback_tangent": "strain_map",
+    "strain_pushforward": "strain_map",
+    # fields
+    "AbstractField": "fields",
+    "DipoleSource": "fields",
+    "FunctionField": "fields",
+    "GradientField": "fields",
+    "PiecewiseLinearField": "fields",
+    "SplineField": "fields",
+    "SumField": "fields",
+    "UniformField": "fields",
+    # integrators
+    "AbstractIntegrator": "integrators",
+    "ExplicitLGVI": "integrators",
+    "StepStats": "integrators",
+    "GeneralizedAlpha": "integrators",
+    "ImplicitMidpoint": "integrators",
+    "DiffraxSolution": "integrators",
+    "simulate_diffrax": "integrators",
+    # rods
+    "CircularSection": "rod",
+    "Material": "rod",
+    "RectangularSection": "rod",
+    "Rod": "rod",
+    "TubeSection": "rod",
+    "arc_centreline": "rod",
+    "element_strains": "rod",
+    "seed_tensor": "rod",
+    "standard_tensor": "rod",
+    "Inextensible": "constraints",
+    # scenes and rollouts
+    "Drag": "scene",
+    "KelvinVoigt": "scene",
+    "RodState": "scene",
+    "Scene": "scene",
+    "SimulationError": "simulate",
+    "Solution": "simulate",
+    "simulate": "simulate",
+    "StabilityEstimate": "stability",
+    "explicit_stability_limit": "stability",
+    "highest_frequency": "stability",
+    # benchmark cases
+    "case_scene": "cases",
+    "cases_dir": "cases",
+    "load_case": "cases",
+    # statics
+    "Modes": "statics",
+    "StaticPath": "statics",
+    "StaticResult": "statics",
+    "arclength_path": "statics",
+    "StaticSolveError": "statics",
+    "natural_modes": "statics",
+    "solve_static": "statics",
+    "static_sweep": "statics",
+    "tangent_stiffness": "statics",
+    # scene files and results files
+    "SceneFileError": "scenefile",
+    "SceneSpec": "scenefile",
+    "load_scene": "scenefile",
+    "save_scene": "scenefile",
+    "load_results": "results",
+    "run_to_file": "results",
+    # batches over devices
+    "batch_simulate": "sharding",
+    "batch_static": "sharding",
+    "batch_value_and_grad": "sharding",
+    "init_distributed": "sharding",
+    "sharded_map": "sharding",
+    "sharded_vmap": "sharding",
+    # planar model
+    "PlanarLGVI": "planar",
+    "check_planar": "planar",
+    # compiler options
+    "compiler_options": "xla_options",
+    "filter_jit": "xla_options",
+    "jit": "xla_options",
+}
+
+__all__ = sorted(_EXPORTS) + ["__version__"]
+
+
+def _resolve(name):
+    module = importlib.import_module(f"{__name__}.{_EXPORTS[name]}")
+    if name == _EXPORTS[name] and not hasattr(module, name):
+        return module  # a submodule exported as a namespace
+    return getattr(module, name)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = _resolve(name)
+    elif not name.startswith("__"):
+        try:  # any other submodule, as the eager package made them reachable (jaxbeam.scenefile)
+            value = importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+class _Package(types.ModuleType):
+    """The package's module type: importing a submodule binds it as an attribute of its package
+    (``jaxbeam.simulate`` := the module), which would hide an exported name of the same spelling
+    (the function :func:`jaxbeam.simulate`). Such a binding is dropped, so the name stays the
+    exported object; ``sys.modules`` and ``from jaxbeam.simulate import ...`` are unaffected."""
+
+    def __setattr__(self, name, value):
+        if (isinstance(value, types.ModuleType) and value.__name__ == f"{__name__}.{name}"
+                and name in _EXPORTS and hasattr(value, name)):
+            return  # the name resolves (and is cached) from the submodule on access
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

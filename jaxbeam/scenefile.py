@@ -124,6 +124,8 @@ class _V:
         self.problems = []
 
     def err(self, path, found, expected):
+        if found is _MISSING:  # a required key is missed by its table and by its getter: report it once, as the getter says
+            self.problems = [p for p in self.problems if not (p[0] == path and p[1] == _show(_MISSING))]
         self.problems.append((path, _show(found), expected))
         return None
 

@@ -66,7 +66,6 @@ import optimistix as optx
 from .._checks import concrete
 from ..lie import quaternion_from_rotation, rotation_from_quaternion
 from ..scene import RodState, Scene
-from ..simulate import SimulationError
 from ._common import accelerations
 from ..xla_options import filter_jit
 
@@ -297,6 +296,8 @@ def _raise_on_failure(sol, max_steps, rtol, atol):
         return eqx.tree_at(lambda s: s.states, sol, states)
     if bool(np.all(ok)):
         return sol
+    from ..simulate import SimulationError  # here: jaxbeam.simulate imports this package
+
     t = float(np.min(np.asarray(sol.t_reached)))
     raise SimulationError(
         f"diffrax {sol.solver}: {_reason(sol) if np.ndim(ok) == 0 else 'solve failed'} at t = {t:.6g} s after "
