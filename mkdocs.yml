@@ -1,8 +1,29 @@
 site_name: jaxbeam
-site_description: Differentiable geometrically exact 3D beams (Cosserat rods) in JAX
+site_description: Differentiable geometrically exact 3D beams (Cosserat rods) in JAX, for magnetic catheters, guidewires and soft robots
 docs_dir: docs
+exclude_docs: |
+  gen_pages.py
+
+theme:
+  name: material
+  font: false            # no web fonts fetched by the pages: the site works offline
+  features:
+    - navigation.sections
+    - navigation.indexes
+    - navigation.top
+    - content.code.copy
+    - search.suggest
+
 nav:
   - Home: index.md
+  - Guide:
+      - Model and API overview: guide/model.md
+      - Dynamics and integrators: guide/dynamics.md
+      - Statics and modes: guide/statics.md
+      - Gradients: guide/gradients.md
+      - Speed, precision and compilation: guide/performance.md
+      - Command line: guide/cli.md
+      - Limits and hard cases: guide/limits.md
   - Theory: theory.md
   - Scene files: scene_files.md
   - Tutorials:
@@ -14,3 +35,51 @@ nav:
       - Material identification: tutorials/identify_material.md
       - Inverse statics: tutorials/inverse_statics.md
       - Multi-start search (64 designs, one call): tutorials/multistart_search.md
+  - Batches on many devices: distributed.md
+  - Benchmarks: benchmarks.md
+  - API reference: reference/
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.details
+  - pymdownx.superfences
+  - pymdownx.highlight:
+      use_pygments: true
+
+plugins:
+  - search
+  - gen-files:
+      scripts:
+        - docs/gen_pages.py
+  - literate-nav:
+      nav_file: SUMMARY.md
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            docstring_options:
+              warn_unknown_params: false
+              warn_missing_types: false
+            show_source: false
+            show_root_heading: true
+            show_symbol_type_heading: true
+            show_signature_annotations: true
+            separate_signature: true
+            members_order: source
+            filters: ["!^_"]
+            show_if_no_docstring: true
+            merge_init_into_class: true
+            heading_level: 2
+
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
