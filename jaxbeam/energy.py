@@ -179,7 +179,7 @@ def _stiffness_transpose(stress, res, c):
     ``−½ hat(τ)`` of the second derivative along ``R exp(α) exp(β)`` (the stress increment must be
     symmetric, as that of a strain energy is), so the transpose costs one more stiffness product.
     Reverse mode applies it to one cotangent at a time, so its products are the broadcast forms
-    (explicit-step gradient about 7 % faster than with ``einsum`` at N = 40)."""
+    (which fuse with their neighbours, where ``einsum`` would be a kernel of its own)."""
     kp, kt = _stiffness(stress, res, c, broadcast=True)
     return kp, kt - jnp.cross(res[3], c[1])
 

@@ -5,9 +5,9 @@ Conventions (used everywhere in jaxbeam):
 * ``hat(w) @ v == cross(w, v)``, ``vee(hat(w)) == w``.
 * Batched 3×3 products in the primal hot paths are :func:`mv`, :func:`mtv`, :func:`mm`, :func:`mtm`
   (broadcast-multiply-sum): on CPU a ``dot_general`` of 3×3 blocks is a kernel of its own, which
-  these fuse into their neighbours (explicit step: forward 12–16 % faster, its gradient 18–20 %).
-  Linear maps that are vmapped over many tangents (Newton Jacobians, the tangent stiffness) keep
-  ``einsum``/``@``, which there run up to 3× faster than the broadcast forms.
+  these fuse into their neighbours (fewer, larger kernels: the explicit step and its gradient run
+  faster). Linear maps that are vmapped over many tangents (Newton Jacobians, the tangent
+  stiffness) keep ``einsum``/``@``, which are faster there than the broadcast forms.
 * Rotations are perturbed on the right (left-trivialised, body frame): ``R exp(hat(d))``.
 * ``exp(theta + d) ≈ exp(theta) exp(hat(dexp_r(theta) d))`` with the *right* Jacobian
   ``dexp_r(theta) = I - (1 - cos t)/t² Θ + (t - sin t)/t³ Θ²`` (``Θ = hat(theta)``, ``t = |theta|``),

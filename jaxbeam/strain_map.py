@@ -95,8 +95,8 @@ def _mtv_e(H, v):
 def _jr(x, v, transpose=False, X=None, matvec=_mv_e):
     """``J_r(x) v`` (or ``J_r(x)ᵀ v``) for rows of ``x``, ``v`` (n, 3). With ``X = hat(x)``
     precomputed the cross products are matrix products with it, ``matvec`` (default ``einsum``; the
-    stiffness applies these maps to tangents: 18 at once in a vmapped Newton Jacobian, where that
-    ran 1.25× faster than ``jnp.cross``)."""
+    stiffness applies these maps to many tangents at once in a vmapped Newton Jacobian, where
+    that is faster than ``jnp.cross``)."""
     _, b, c = _coeffs(_t2(x))
     xv = jnp.cross(x, v) if X is None else matvec(X, v)
     return v + (b if transpose else -b) * xv + c * (jnp.cross(x, xv) if X is None else matvec(X, xv))
@@ -165,7 +165,7 @@ def strain_pullback_tangent(g: StrainGeometry, nu, mu, dphi, dth, stress_increme
     stresses that depend on the strains, applied to a vector, geometric terms included.
     ``stress_increment(δε, δκ) -> (δν, δμ)`` gives the stress increments of strain increments.
     ``broadcast``: form the 3×3 products by broadcasting (:func:`jaxbeam.lie.mv`) rather than
-    ``einsum`` — faster for one tangent, slower (up to 3×) for many vmapped at once.
+    ``einsum`` — faster for one tangent, slower for many vmapped at once.
 
     With ``w``, ``δθ = J_r⁻¹(θ) w``, ``ζ = ½ J_r(θ/2) δθ``, ``γ = Eᵀα + ζ`` of
     :func:`strain_pushforward` (``δλ = λ hat(w)``, ``δE = E hat(ζ)``, ``δR_m = R_m hat(γ)``):

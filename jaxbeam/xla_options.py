@@ -8,20 +8,15 @@ them holds 4096 elements (27 per element or node: from about N = 150 elements, o
 under ``vmap``) each of them leaves XLA's own fused loops for a library call that is much slower on
 such short axes. Turning those reductions off (YNNPACK keeps the matrix products: for jaxbeam's
 programs that is neither faster nor slower, for a user's large ones it is YNNPACK's fast case)
-measured on one core (``python benchmarks/xla_options.py``): explicit LGVI N = 160 and 320 2.2×
-faster, a batch of 16 P3 rollouts (N = 20) 2.2×, 64 of them 2.5×, batches of 16 and 64
-loss-and-gradient calls (N = 40) 3.0× and 2.7×, generalized-α 1.15–1.4×; results equal to round-off.
+makes large single rollouts, batches of rollouts and batched loss-and-gradients about 2–3× faster,
+with results equal to round-off.
 
-Two more options, measured the same way (``python benchmarks/xla_options.py --threads 1``, the
-programs also compiled with the YNNPACK option alone, results equal to round-off): XLA's classic
-LLVM emitters for the fused kernels (``xla_cpu_use_fusion_emitters=False``) instead of the MLIR
-fusion emitters, and region analysis in copy insertion (fewer loop-carried copies). Together they
-compile 6–43 % faster (two runs: single explicit rollouts 2.5–3.4 → 1.8–2.5 s, batches 3.8–4.5 →
-2.3–2.7 s, explicit loss-and-gradients 8.6–10.8 → 7.2–8.3 s, generalized-α 8.3–14.9 → 6.8–12.2 s),
-and run batched explicit programs 1.04–1.11× as fast, single explicit gradients 0.97–1.12× (mostly
-1.04–1.07× in same-process A/Bs), forwards and generalized-α 0.98–1.05× (README, Compiling your own
-programs). ``tests/conftest.py`` sets the emitters' flag for the suite's programs too (a fresh
-clone's suite: 10 min instead of 16–26).
+Two more options: XLA's classic LLVM emitters for the fused kernels
+(``xla_cpu_use_fusion_emitters=False``) instead of the MLIR fusion emitters, and region analysis in
+copy insertion (fewer loop-carried copies). They shorten compilation and speed up batched explicit
+programs a little; forwards and generalized-α are unchanged. ``python benchmarks/xla_options.py``
+measures every option on the benchmark programs (``benchmarks/results/xla_options.json``, shown
+on the documentation's benchmarks page).
 
 Options passed to one compilation apply to that program only: a jaxbeam function called inside a
 user's ``jax.jit`` is compiled as part of the user's program, with the user's options. Hence

@@ -120,11 +120,10 @@ OPTIMISED = {"xla_backend_optimization_level": 2}
 def forward_and_reverse(loss):
     """One compiled program for ``loss(p, v)``: ``(value, jvp along (dp, dv), gradient)``. Forward
     mode is the linearisation's tangent, reverse mode its transpose (what ``jax.grad`` computes),
-    so both modes are checked from one compilation (a rollout's derivatives cost ~30 s each to
+    so both modes are checked from one compilation (a rollout's derivatives are expensive to
     compile). The tests call it about 50 times (a derivative and four difference-quotient values
-    per family), so it is compiled with LLVM's optimisations: on one core the implicit rollouts'
-    programs then run in 0.3–0.7 s a call instead of 1.1–4.5 s at -O0, for more compile time
-    (midpoint 83 → 89 s, a clear gain; generalized-α 64 → 85 s, about even)."""
+    per family), so it is compiled with LLVM's optimisations: the implicit rollouts' programs then
+    run several times faster a call, for a little more compile time."""
 
     def both(p, v, dp, dv):
         y, lin = jax.linearize(loss, p, v)
@@ -136,9 +135,8 @@ def forward_and_reverse(loss):
 def fd_directional(f, p0, v0, dp, dv, rel_step=2e-3):
     """Fourth-order central difference of ``f(p, v)`` along ``(dp, dv)`` (Richardson of two
     central quotients). The step: the implicit rollouts' losses carry ~1e-11 of solver round-off,
-    which a quotient at 1e-3 amplifies to ~1e-6 relative (measured on the midpoint EA case:
-    2.7e-6 at 5e-4, 1.1e-6 at 1e-3, 1.6e-7 at 2e-3, 1.2e-7 at 4e-3 — the truncation error is
-    below that), so 2e-3."""
+    which a quotient amplifies by 1/step; at 2e-3 that is ~1e-7 relative and the fourth-order
+    truncation error is smaller still."""
     c = lambda e: (f(jax.tree.map(lambda a, b: a + e * b, p0, dp), v0 + e * dv)
                    - f(jax.tree.map(lambda a, b: a - e * b, p0, dp), v0 - e * dv)) / (2 * e)
     return float((4 * c(rel_step / 2) - c(rel_step)) / 3)

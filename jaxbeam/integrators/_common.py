@@ -151,7 +151,7 @@ def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_
     a breakdown, or a correction beyond the trust region ``max_step``: that update is not taken and
     the next iteration refactors at the same point. A lagged iteration converges linearly, so it
     stops on the estimated remaining error θ/(1−θ)·|δ| ≤ tol (Hairer & Wanner IV.8); a fresh one
-    stops on |δ| ≤ tol as before. ``max_iter`` counts a lagged iteration as ¼."""
+    stops on |δ| ≤ tol. ``max_iter`` counts a lagged iteration as ¼."""
     x0 = x0s[0]
     dtype = x0.dtype
     tiny = jnp.finfo(dtype).tiny

@@ -16,10 +16,10 @@ residual is the equation of motion divided per node by the diagonal of the itera
 M(1−α_m)/((1−α_f)βh²) + K_t (so its Jacobian has an O(1) diagonal at any h). Newton stops on the
 size of the Newton *correction* (translations in ℓ, rotations in rad: ``max|δ| ≤ atol + rtol·max|Δq|``),
 not on a residual norm: on stiff rods (G1) the round-off floor of the stiff axial/shear/rotary rows
-lies above any residual tolerance that would make the soft bending modes accurate, which is why the
-earlier residual test stalled at large Δt. Full Newton steps capped at ``max_step`` (a trust
-region on max|δ|; both residual and natural-monotonicity line searches were measured to stall
-at large steps, ``ls_steps > 0`` enables them); predictor a_{n+1} = a_n, and if Newton fails from
+lies above any residual tolerance that would make the soft bending modes accurate, so a residual
+test stalls at large Δt. Full Newton steps capped at ``max_step`` (a trust region on max|δ|;
+residual and natural-monotonicity line searches both stall at large steps, so they are off by
+default: ``ls_steps > 0`` enables them); predictor a_{n+1} = a_n, and if Newton fails from
 it (e.g. after a step load, when a_n holds huge stiff-mode transients), a retry from constant
 velocity. A solution with a rotation increment |Δθ| ≥ π (an alias on another branch of exp) counts
 as unconverged. Forces: the potential
