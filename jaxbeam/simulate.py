@@ -22,6 +22,7 @@ import numpy as np
 from ._checks import concrete
 from .integrators.base import AbstractIntegrator, StepStats
 from .newton import NEWTON_SOLUTION
+from .precision import warn_roundoff
 from .scene import RodState, Scene
 from .xla_options import filter_jit, jit
 
@@ -259,6 +260,7 @@ def simulate(
     n_chunks = int(k[-1] // chunk) if nz.size else 0
     if concrete(state0.phi) is not None:
         integrator.check(scene, state0)
+    warn_roundoff(scene, integrator, n_total, state0.phi.dtype)  # float32 run long enough for round-off to dominate
     if n_chunks > 0:
         t0_arr = jnp.asarray(t0, state0.phi.dtype)  # traced: chunked runs reuse one compilation
         states, stats, bad, unconv, coarse = _rollout(scene, integrator, state0, t0_arr, chunk, n_chunks, checkpoint)

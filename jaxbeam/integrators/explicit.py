@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -50,6 +51,38 @@ def _cayley_jacobian(f, args):
     return s * (jnp.diag(J) + hat(f) * J[None, :] - hat(Jf)) - s * s * jnp.outer(g, f)
 
 
+def _cayley_increment(f):
+    """``cay(f) − I = 2/(1+|f|²)(f^ + f^²)``, formed without the identity so that the small
+    increment of a step keeps its relative precision (:func:`jaxbeam.lie.cayley` is ``I`` plus it)."""
+    F = hat(f)
+    return 2.0 / (1 + jnp.dot(f, f)) * (F + mm(F, F))
+
+
+def _two_sum(a, b):
+    """``(s, e)`` with ``s = fl(a + b)`` and ``s + e = a + b`` exactly (Knuth's TwoSum: no ordering
+    of ``|a|``, ``|b|`` needed, so a state component that passes through zero stays exact)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+class Compensation(eqx.Module):
+    """The low-order parts a compensated step carries (in its ``aux``) beside the state: the
+    rollout's exact state is ``(φ + phi, R + R, v + v, ω + omega)``, and each step adds its
+    increment to that sum (:func:`_two_sum`), so the state's rounding does not accumulate over
+    the steps. Zero on the constrained nodes (their state is prescribed)."""
+
+    phi: jax.Array
+    R: jax.Array
+    v: jax.Array
+    omega: jax.Array
+
+    @staticmethod
+    def zeros(state):
+        return Compensation(jnp.zeros_like(state.phi), jnp.zeros_like(state.R), jnp.zeros_like(state.v),
+                            jnp.zeros_like(state.omega))
+
+
 def solve_cayley(a, J, rtol=None, max_iter=20):
     """Cayley vector ``f`` with ``2/(1+|f|²)(J f + f × J f) = a`` for one node (diagonal ``J``).
     Returns ``(f, iterations, relative_residual)``."""
@@ -70,6 +103,14 @@ class ExplicitLGVI(AbstractIntegrator):
     max_iter: int = 20
     check_stability: bool = True
     newton_tol: float | None = None
+    #: Compensated summation of the state updates (position, rotation, velocities): the step
+    #: carries the rounding error of each stored state component in its ``aux``
+    #: (:class:`Compensation`) and adds it back with the next increment. In float32 the rounding
+    #: of the rotation update ``R cay(f)`` otherwise grows linearly with the step count (about
+    #: 0.4·steps·eps of the length at a tip, :mod:`jaxbeam.precision`). ``None``: on for dtypes
+    #: narrower than float64, off in float64 (whose rounding is negligible at any affordable step
+    #: count; the float64 step is then the plain one, unchanged).
+    compensated: bool | None = None
     #: Inside a √-block a recomputed step also keeps the strain map's logarithms θ and half
     #: rotations exp(θ/2) (3 + 9 numbers per element): its gradient ran 3–6 % faster for about
     #: 20 % more memory (N = 10, 40 and 160, same-process A/B on one core; README, Gradients).
@@ -92,11 +133,21 @@ class ExplicitLGVI(AbstractIntegrator):
                     "check_stability=False to run anyway."
                 )
 
+    def is_compensated(self, dtype) -> bool:
+        """Whether a rollout in ``dtype`` runs compensated (``compensated``, or by default: the
+        dtype is narrower than float64)."""
+        if self.compensated is None:
+            return jnp.finfo(dtype).bits < 64
+        return bool(self.compensated)
+
     def init(self, scene, state, t):
         f, tau = applied_forces(scene, state.phi, state.R, t)
-        if scene.damping is None:
-            return f, tau
-        return (f, tau) + element_strains(state.phi, state.R, scene.rod.h)
+        aux = (f, tau)
+        if scene.damping is not None:
+            aux = aux + element_strains(state.phi, state.R, scene.rod.h)
+        if self.is_compensated(state.phi.dtype):
+            aux = aux + (Compensation.zeros(state),)
+        return aux
 
     def step(self, scene, state, aux, t, reference):
         dt = jnp.asarray(self.dt, state.phi.dtype)
@@ -104,26 +155,48 @@ class ExplicitLGVI(AbstractIntegrator):
         m = rod.node_mass()[:, None]
         J = rod.node_inertia()
         rfree = jnp.asarray(scene.rotation_free())
+        comp = self.is_compensated(state.phi.dtype)
+        aux, lo = (aux[:-1], aux[-1]) if comp else (aux, None)  # split off the Compensation
         f, tau = aux[:2]
         # translation: half kick + drift
-        p_half = m * state.v + 0.5 * dt * f
-        phi1 = state.phi + dt * p_half / m
+        if comp:  # φ + φ_lo += Δt (v + v_lo + ½Δt f/m)
+            phi1, phi_lo = _two_sum(state.phi, dt * (state.v + (lo.v + 0.5 * dt * f / m)) + lo.phi)
+        else:
+            p_half = m * state.v + 0.5 * dt * f
+            phi1 = state.phi + dt * p_half / m
         # rotation: implicit Cayley equation per node (constrained nodes get a = 0)
-        Pi_half = J * state.omega + 0.5 * dt * tau
+        if comp:
+            Pi_half = J * state.omega + (J * lo.omega + 0.5 * dt * tau)
+        else:
+            Pi_half = J * state.omega + 0.5 * dt * tau
         a = jnp.where(rfree[:, None], dt * Pi_half, 0.0)
         fc, iters, res = jax.vmap(lambda a_, J_: solve_cayley(a_, J_, self.rtol, self.max_iter))(a, J)
-        F = jax.vmap(cayley)(fc)
-        R1 = mm(state.R, F)
+        if comp:  # R + R_lo ← (R + R_lo)(I + G), G = cay(f) − I, the increment formed on its own
+            G = jax.vmap(_cayley_increment)(fc)
+            F = jnp.eye(3, dtype=G.dtype) + G
+            R1, R_lo = _two_sum(state.R, mm(state.R, G) + mm(lo.R, F))
+        else:
+            F = jax.vmap(cayley)(fc)
+            R1 = mm(state.R, F)
         t1 = t + dt
         q1 = scene.apply_boundary(RodState(phi1, R1, state.v, state.omega), t1, reference)
         f1, tau1 = applied_forces(scene, q1.phi, q1.R, t1)
         # Kelvin–Voigt: the previous strains are carried; the new ones share the forces' strain map
         strains1 = element_strains(q1.phi, q1.R, rod.h) if scene.damping is not None else ()
         fd, taud = dissipative_forces(scene, q1.phi, q1.R, state.phi, state.R, dt, prev_strains=aux[2:] or None)
-        p1 = p_half + 0.5 * dt * f1 + dt * fd
-        Pi1 = mtv(F, Pi_half) + 0.5 * dt * tau1 + dt * taud
-        new = scene.apply_boundary(RodState(q1.phi, q1.R, p1 / m, Pi1 / J), t1, reference)
+        if comp:  # v + v_lo += ½Δt(f + f₁)/m + Δt fᵈ/m;  ω + ω_lo += (Gᵀ Π + ½Δt(τ + τ₁) + Δt τᵈ)/J
+            v1, v_lo = _two_sum(state.v, (0.5 * dt * (f + f1) + dt * fd) / m + lo.v)
+            w1, w_lo = _two_sum(state.omega, (mtv(G, Pi_half) + 0.5 * dt * (tau + tau1) + dt * taud) / J + lo.omega)
+            new = scene.apply_boundary(RodState(q1.phi, q1.R, v1, w1), t1, reference)
+            pf = jnp.asarray(scene.position_free())[:, None]
+            rf = rfree[:, None]
+            lo = Compensation(jnp.where(pf, phi_lo, 0.0), jnp.where(rf[..., None], R_lo, 0.0),
+                              jnp.where(pf, v_lo, 0.0), jnp.where(rf, w_lo, 0.0))
+        else:
+            p1 = p_half + 0.5 * dt * f1 + dt * fd
+            Pi1 = mtv(F, Pi_half) + 0.5 * dt * tau1 + dt * taud
+            new = scene.apply_boundary(RodState(q1.phi, q1.R, p1 / m, Pi1 / J), t1, reference)
         tol = self.newton_tol if self.newton_tol is not None else 1e3 * float(jnp.finfo(dt.dtype).eps)
         rmax = jnp.max(jnp.where(rfree, res, 0.0))
         stats = StepStats(jnp.max(jnp.where(rfree, iters, 0)), rmax, rmax <= tol)
-        return new, (f1, tau1) + strains1, stats
+        return new, (f1, tau1) + strains1 + ((lo,) if comp else ()), stats
