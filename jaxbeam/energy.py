@@ -20,6 +20,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from .contact import contact_energy, contact_forces, friction_forces
 from .lie import log_so3, mtm, mtv, mv, vee
 from .rod import Rod, element_strains
 from .strain_map import strain_geometry, strain_pullback, strain_pullback_tangent
@@ -72,6 +73,8 @@ def potential_energy(scene, phi, R, t):
         V = V + gravity_energy(scene.rod, scene.gravity, phi)
     if scene.field is not None:
         V = V + magnetic_energy(scene.rod, scene.field, phi, R, t)
+    if getattr(scene, "contact", None) is not None:
+        V = V + contact_energy(scene.contact, scene.rod, phi, t)
     return V
 
 
@@ -266,6 +269,8 @@ def applied_forces(scene, phi, R, t):
     if scene.field is not None:
         fm, tm = magnetic_forces(scene.rod, scene.field, phi, R, t)
         f, tau = f + fm, tau + tm
+    if getattr(scene, "contact", None) is not None:
+        f = f + contact_forces(scene.contact, scene.rod, phi, t)
     fl, tl = load_forces(scene, phi, R, t)
     return f + fl, tau + tl
 
@@ -281,7 +286,7 @@ def load_forces(scene, phi, R, t):
     return f, tau
 
 
-def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None):
+def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None, t=0.0):
     """Discrete Lagrange–d'Alembert dissipative forces for the step ``(φ_prev, R_prev) → (φ, R)``.
 
     Kelvin–Voigt damping uses the strain rates ``(ε(q) − ε(q_prev))/Δt`` and ``(κ(q) − κ(q_prev))/Δt``
@@ -291,7 +296,8 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None):
     (right-trivialised) of a quadratic pseudo-potential evaluated at ``q``, i.e. the force of the
     Rayleigh potential (3.3) at the step's mean rates (the rotational drag torque is
     ``−c_rot w log(R_prevᵀR)/Δt`` exactly, since ``dexp_r_inv(θ)ᵀθ = θ``). Returns zeros when the
-    scene has neither."""
+    scene has neither. Contact friction (:func:`jaxbeam.contact.friction_forces`) uses the same
+    velocities, with the normal force of ``(φ, R)``, and the obstacles at time ``t``."""
     f, tau = jnp.zeros_like(phi), jnp.zeros_like(phi)
     rod = scene.rod
     if scene.damping is not None:
@@ -306,6 +312,12 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None):
         if not _static_zero(scene.drag.c_rot):  # (a Python 0: no rotational drag, nothing traced)
             cr = (jnp.broadcast_to(scene.drag.c_rot, w.shape) * w)[:, None] / dt
             tau = tau - cr * jax.vmap(log_so3)(mtm(R_prev, R))
+    contact = getattr(scene, "contact", None)
+    if contact is not None and contact.friction is not None:  # at the step's mean velocities
+        v = (phi - phi_prev) / dt
+        omega = jax.vmap(log_so3)(mtm(R_prev, R)) / dt
+        ff, tf = friction_forces(contact, rod, phi, R, v, omega, t)
+        f, tau = f + ff, tau + tf
     return f, tau
 
 

@@ -1,7 +1,8 @@
 """A scene: a rod with its boundary conditions, fields, loads and damping; the rod's state.
 
-A scene holds only what it uses: ``gravity``, ``field``, ``damping`` and ``drag`` are ``None``
-when absent and ``loads`` is empty, and each absent term is left out of the compiled step (the
+A scene holds only what it uses: ``gravity``, ``field``, ``damping``, ``drag`` and ``contact``
+(obstacles, :class:`jaxbeam.contact.Contact`) are ``None`` when absent and ``loads`` is empty,
+and each absent term is left out of the compiled step (the
 branches are taken in Python at trace time).
 """
 
@@ -15,6 +16,7 @@ import numpy as np
 from ._checks import check_finite, check_nonnegative, check_rotations
 from .constraints import Inextensible
 from .boundary import AbstractBoundary, AbstractLoad, Clamped, Free
+from .contact import Contact, check_penetration
 from .fields import AbstractField
 from .rod import Rod
 
@@ -93,6 +95,7 @@ class Scene(eqx.Module):
     damping: KelvinVoigt | None = None
     drag: Drag | None = None
     constraint: Inextensible | None = None
+    contact: Contact | None = None
 
     def __check_init__(self):
         if not isinstance(self.rod, Rod):
@@ -114,6 +117,12 @@ class Scene(eqx.Module):
         if self.constraint is not None:
             from .constraints import offset
             offset(self)
+        if self.contact is not None:
+            if not isinstance(self.contact, Contact):
+                raise ValueError(f"contact must be None or a jaxbeam.Contact; got {type(self.contact).__name__}")
+            r = np.shape(self.contact.radius)
+            if r not in ((), (self.rod.n_elements,)):
+                raise ValueError(f"contact.radius must be a scalar or one per element ({self.rod.n_elements},); got shape {r}")
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -139,14 +148,19 @@ class Scene(eqx.Module):
         return self.left.pose(t, phi[0], R[0]), self.right.pose(t, phi[-1], R[-1])
 
     def initial_state(self, phi=None, R=None, v=None, omega=None) -> RodState:
-        """The rest configuration at rest (or the given parts), with boundary poses at t=0."""
+        """The rest configuration at rest (or the given parts), with boundary poses at t=0. With
+        contact, a configuration that starts inside an obstacle is refused
+        (:func:`jaxbeam.contact.check_penetration`)."""
         rod = self.rod
         phi = rod.rest_phi if phi is None else jnp.asarray(phi, rod.dtype)
         R = rod.rest_R if R is None else jnp.asarray(R, rod.dtype)
         v = jnp.zeros_like(phi) if v is None else jnp.asarray(v, rod.dtype)
         omega = jnp.zeros_like(phi) if omega is None else jnp.asarray(omega, rod.dtype)
         state = RodState(phi, R, v, omega).check("initial state")
-        return self.apply_boundary(state, jnp.zeros((), rod.dtype), state)
+        state = self.apply_boundary(state, jnp.zeros((), rod.dtype), state)
+        if self.contact is not None:
+            check_penetration(self.contact, state.phi, 0.0)
+        return state
 
     def apply_boundary(self, state: RodState, t, reference: RodState) -> RodState:
         """Overwrite constrained end nodes of ``state`` with their prescribed values at ``t``.

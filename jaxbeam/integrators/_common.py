@@ -61,9 +61,10 @@ def drag_force(scene, v, omega):
     return -c[:, None] * v, -cr[:, None] * omega
 
 
-def rayleigh_forces(scene, phi, R, v, omega):
-    """Dissipative forces of the Rayleigh potential (Kelvin–Voigt + drag) at the state
-    ``(φ, R, v, ω)``, evaluated from the instantaneous velocities."""
+def rayleigh_forces(scene, phi, R, v, omega, t=0.0):
+    """Dissipative forces of the Rayleigh potential (Kelvin–Voigt + drag, and contact friction
+    with the obstacles at time ``t``) at the state ``(φ, R, v, ω)``, evaluated from the
+    instantaneous velocities."""
     f = jnp.zeros_like(phi)
     tau = jnp.zeros_like(phi)
     if scene.damping is not None:  # exact strain rates along (v, ω_body), one strain geometry
@@ -73,6 +74,12 @@ def rayleigh_forces(scene, phi, R, v, omega):
     if scene.drag is not None:
         fd, td = drag_force(scene, v, omega)
         f, tau = f + fd, tau + td
+    contact = getattr(scene, "contact", None)
+    if contact is not None and contact.friction is not None:  # normal force of (φ, R), walls at t
+        from ..contact import friction_forces
+
+        ff, tf = friction_forces(contact, scene.rod, phi, R, v, omega, t)
+        f, tau = f + ff, tau + tf
     return f, tau
 
 
@@ -85,7 +92,7 @@ def accelerations(scene, phi, R, v, omega, t):
     m = rod.node_mass()[:, None]
     J = rod.node_inertia()
     f, tau = applied_forces(scene, phi, R, t)
-    fd, td = rayleigh_forces(scene, phi, R, v, omega)
+    fd, td = rayleigh_forces(scene, phi, R, v, omega, t)
     vd = (f + fd) / m
     wd = (tau + td - jnp.cross(omega, J * omega)) / J
     return jnp.concatenate([vd, wd], -1) * free_mask6(scene)

@@ -82,7 +82,7 @@ def _residual(dq, args):
     _, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g, b)
     v1, w1 = V1[:, :3], V1[:, 3:]
     f, tau = applied_forces(scene, phi1, R1, t1)
-    fd, td = C.rayleigh_forces(scene, phi1, R1, v1, w1)
+    fd, td = C.rayleigh_forces(scene, phi1, R1, v1, w1, t1)
     m = rod.node_mass()[:, None]
     J = rod.node_inertia()
     rt = m * vd1[:, :3] - f - fd
@@ -111,7 +111,7 @@ def _residual_constrained(x, args):
     _, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g_, b)
     v1, w1 = V1[:, :3], V1[:, 3:]
     f, tau = applied_forces(scene, phi1, R1, t1)
-    fd, td = C.rayleigh_forces(scene, phi1, R1, v1, w1)
+    fd, td = C.rayleigh_forces(scene, phi1, R1, v1, w1, t1)
     fc, tc = K.constraint_forces(rod, phi1, R1, _lam_scale(rod, h, am, af, b) * lt)
     m = rod.node_mass()[:, None]
     J = rod.node_inertia()

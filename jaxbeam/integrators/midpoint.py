@@ -69,7 +69,8 @@ def _D(scene, phi0, R0, phi1, R1, t_mid, h, which):
 
 def _nonconservative(scene, phi0, R0, phi1, R1, t_mid, h):
     """Loads + damping at the midpoint as (f⁻, f⁺), each (N+1, 6) (or None if there are none)."""
-    if not scene.loads and scene.damping is None and scene.drag is None:
+    friction = getattr(scene, "contact", None) is not None and scene.contact.friction is not None
+    if not scene.loads and scene.damping is None and scene.drag is None and not friction:
         return None
     rod = scene.rod
     dth, phim, Rm = _mid(phi0, R0, phi1, R1)
@@ -82,6 +83,11 @@ def _nonconservative(scene, phi0, R0, phi1, R1, t_mid, h):
     if scene.drag is not None:
         fd, td = C.drag_force(scene, (phi1 - phi0) / h, dth / h)
         f, tau = f + fd, tau + td
+    if friction:  # contact friction at the midpoint, with the step's mean velocities
+        from ..contact import friction_forces
+
+        ff, tf = friction_forces(scene.contact, rod, phim, Rm, (phi1 - phi0) / h, dth / h, t_mid)
+        f, tau = f + ff, tau + tf
     Em = C._vexp(0.5 * dth)  # body frame at R_mid → body frame at R_k
     tau0 = mv(Em, tau)
     tau1 = mtv(Em, tau)

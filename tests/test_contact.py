@@ -1,0 +1,227 @@
+"""Contact with obstacles, friction, feeding and fluid forces, against known answers."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbeam as jb
+from jaxbeam.contact import Contact, Friction, check_penetration, contact_forces, feeder_reaction
+from jaxbeam.obstacles import (Capsule, Complement, Cylinder, HalfSpace, Intersection, Moving, Sphere, TorusSection,
+                               Tube, Union, VesselTree)
+
+R_ROD = 1e-3
+
+
+def rod_of(n, length=0.05, origin=(0.0, 0.0, 0.0), E=5e6):
+    return jb.Rod.straight(length, n, jb.CircularSection(R_ROD), jb.Material(E=E, nu=0.5, rho=2000.0), origin=origin)
+
+
+# --------------------------------------------------------------------------- obstacles
+def _tree():
+    return VesselTree([np.array([[0.0, 0, 0], [0.04, 0, 0]]), np.array([[0.04, 0, 0], [0.07, 0.02, 0]]),
+                       np.array([[0.04, 0, 0], [0.07, -0.02, 0]])], [[3e-3, 3e-3], [2.5e-3, 2e-3], [2.5e-3, 2e-3]])
+
+
+OBSTACLES = {
+    "halfspace": HalfSpace((0.0, 0.0, 0.01), (0.0, 0.0, 1.0)),
+    "sphere": Sphere((0.0, 0.0, 0.0), 0.02),
+    "capsule": Capsule((0.0, 0.0, 0.0), (0.03, 0.0, 0.0), 0.01),
+    "cylinder": Cylinder((0.0, 0.0, 0.0), (0.03, 0.0, 0.0), 0.01),
+    "tube": Tube((0.0, 0.0, 0.0), (0.03, 0.0, 0.0), 0.01),
+    "torus": TorusSection((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0), 0.03, 0.005, np.pi / 2),
+    "tree": _tree(),
+    "union": Union((Sphere((0.0, 0.0, 0.0), 0.01), Sphere((0.015, 0.0, 0.0), 0.01)), 2e-3),
+    "bowl": Complement(Intersection((Sphere((0.0, 0.0, 0.0), 0.02), HalfSpace((0.0, 0.0, 0.0), (0.0, 0.0, -1.0))))),
+}
+
+# points where a careless norm is singular: centres, axes, segment ends, the bifurcation point
+SINGULAR = np.array([[0.0, 0, 0], [0.03, 0, 0], [0.015, 0, 0], [0.04, 0, 0], [0.0, 0, 0.01]])
+
+
+@pytest.mark.parametrize("name", sorted(OBSTACLES))
+def test_obstacle_distance_is_a_distance(name):
+    """|∇d| = 1 away from the medial axis (the defining property of a signed distance, checked at
+    random points near the surface), and values and gradients are finite at the singular points."""
+    o = OBSTACLES[name]
+    d = jax.jit(jax.vmap(o.distance, in_axes=(0, None)))
+    g = jax.jit(jax.vmap(o.gradient, in_axes=(0, None)))
+    assert np.all(np.isfinite(d(jnp.asarray(SINGULAR), 0.0))) and np.all(np.isfinite(g(jnp.asarray(SINGULAR), 0.0)))
+    x = jax.random.uniform(jax.random.PRNGKey(0), (400, 3), minval=-0.03, maxval=0.06) * jnp.array([1, 0.6, 0.6])
+    dv, gv = d(x, 0.0), g(x, 0.0)
+    near = np.abs(np.asarray(dv)) < 2e-3
+    smooth = name in ("union", "tree")  # blended: |∇d| within the smooth-max's dip
+    n = np.linalg.norm(np.asarray(gv)[near], axis=1)
+    assert near.sum() > 5
+    assert np.all(np.abs(n - 1) < (0.35 if smooth else 1e-9)), (n.min(), n.max())
+
+
+def test_obstacle_values():
+    """Distances against closed forms at chosen points."""
+    p = jnp.array([0.01, 0.004, 0.003])
+    assert np.isclose(OBSTACLES["sphere"](p), np.linalg.norm(p) - 0.02)
+    assert np.isclose(OBSTACLES["tube"](p), 0.01 - 0.005)
+    assert np.isclose(OBSTACLES["cylinder"](jnp.array([0.035, 0.013, 0.0])), np.hypot(0.005, 0.003))  # at the rim
+    # torus: a point on the bend's centre arc at 30° is 5 mm inside the lumen's wall
+    q = 0.03 * jnp.array([np.cos(np.pi / 6), np.sin(np.pi / 6), 0.0])
+    assert np.isclose(OBSTACLES["torus"](q), 0.005)
+    # vessel tree: on the parent's axis the lumen radius; on a child's axis, its interpolated radius
+    tree = OBSTACLES["tree"]
+    assert np.isclose(tree(jnp.array([0.02, 0.0, 0.0])), 3e-3)
+    mid = jnp.array([0.055, 0.01, 0.0])
+    assert np.isclose(tree(mid), 2.25e-3, atol=1e-12)
+    # moving: a floor raised at 2 mm/s is 2 mm higher at t = 1 s and moves with that velocity
+    mv = Moving(HalfSpace(), lambda t: (jnp.array([0.0, 0.0, 2e-3]) * t, jnp.eye(3)))
+    assert np.isclose(mv(jnp.array([0.0, 0.0, 5e-3]), 1.0), 3e-3)
+    assert np.allclose(mv.velocity(jnp.zeros(3), 1.0), [0.0, 0.0, 2e-3])
+
+
+def test_vessel_tree_joins_without_gaps_or_ridges():
+    """Along the parent's axis through the bifurcation and into a child, the lumen distance never
+    drops below the smaller radius (no gap) and varies smoothly (no ridge: the second difference
+    stays bounded as the sampling is refined)."""
+    tree = OBSTACLES["tree"]
+    e = np.array([0.03, 0.02, 0.0]) / np.hypot(0.03, 0.02)
+    s = np.linspace(0.0, 0.03, 601)
+    pts = np.concatenate([np.stack([np.linspace(0.0, 0.04, 401)[:-1], 0 * s[:400], 0 * s[:400]], 1),
+                          np.array([0.04, 0, 0]) + s[:, None] * e], 0)
+    d = np.asarray(jax.vmap(tree.distance, in_axes=(0, None))(jnp.asarray(pts), 0.0))
+    assert d.min() >= 2e-3 - 1e-12
+    assert np.all(np.isfinite(jax.vmap(tree.gradient, in_axes=(0, None))(jnp.asarray(pts), 0.0)))
+    # the wall over the carina: seen from just above the parent's axis end, the lumen is open
+    assert tree(jnp.array([0.0405, 0.0, 0.0])) > 2.4e-3
+
+
+# --------------------------------------------------------------------------- statics
+def test_heavy_rod_touching_down_on_a_floor():
+    """A heavy rod clamped horizontally at height H above a floor: the clamped span a touches down
+    where the rod meets the floor tangentially with zero moment; small deflection theory gives
+    a = (72 EI H/q)^¼ with a point reaction qa/3 at touchdown and 2qa/3 at the clamp, so the floor
+    carries qL − 2qa/3 (the clamp's height over the floor is H plus the penalty's penetration p).
+    The part lying flat sinks by exactly the penetration the penalty states, δ/2 + q/k."""
+    H, N, L = 1e-3, 20, 0.1
+    rod = rod_of(N, L, origin=(0.0, 0.0, R_ROD + H))
+    c = Contact.for_rod(rod, (HalfSpace(),), R_ROD)
+    q = float(rod.rhoA[0]) * 9.81
+    p = float(c.penetration(q))
+    assert p <= 2e-2 * R_ROD  # the default tolerance, 2 % of the radius
+    scene = jb.Scene(rod, gravity=jnp.array([0.0, 0.0, -9.81]), contact=c)
+    res = jb.solve_static(scene)
+    fz = float(contact_forces(c, rod, res.state.phi, 0.0)[:, 2].sum())
+    a = (72 * float(rod.K[0, 1]) * (H + p) / q) ** 0.25
+    assert a < 0.6 * L
+    assert abs(fz - (q * L - 2 * q * a / 3)) < 2e-3 * fz
+    pen = R_ROD - np.asarray(res.state.phi[:, 2])
+    # the design load q penetrates within the stated tolerance (2 % of the radius, above); the
+    # touchdown's point reaction qa/3, spread over a foundation length, is a larger line load
+    assert pen.max() <= 3e-2 * R_ROD
+    # past touchdown the foundation's deflection decays over (4EI/k)^¼ = √2 h (k = EI/h⁴)
+    assert np.allclose(pen[15:19], p, rtol=2e-2)  # x = 0.075-0.09 m: lying flat
+
+
+# --------------------------------------------------------------------------- friction
+ALPHA_SLIDE, ALPHA_STICK, MU = 0.5, 0.2, 0.3
+
+
+def incline_scene(alpha, vs=1e-4, n=4):
+    """A free rod lying along the slope of an incline (gravity tilted by α over the floor z = 0)
+    at its equilibrium penetration; axial friction μ, transverse 2μ (the transverse one must not
+    act on axial sliding)."""
+    rod = rod_of(n)
+    g = 9.81 * np.array([np.sin(alpha), 0.0, -np.cos(alpha)])
+    c = Contact.for_rod(rod, (HalfSpace(),), R_ROD, friction=Friction(MU, 2 * MU, vs))
+    p = float(c.penetration(float(rod.rhoA[0]) * 9.81 * np.cos(alpha)))
+    scene = jb.Scene(rod, left=jb.Free(), gravity=jnp.asarray(g), contact=c)
+    return scene, rod.rest_phi.at[:, 2].set(R_ROD - p)
+
+
+def test_incline_sliding_and_sticking():
+    """Sliding (tan α > μ): acceleration g(sin α − μ cos α). Sticking (tan α < μ): the regularised
+    law creeps at the velocity where μN v/√(v² + v_s²) = mg sin α, v = v_s ρ/√(1 − ρ²) with
+    ρ = tan α/μ (measured from displacements, which the explicit step's friction sees)."""
+    T = 0.05
+    scene, phi0 = incline_scene(ALPHA_SLIDE)
+    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=2e-5), scene.initial_state(phi=phi0), t1=T, ts=[T / 2, T])
+    v = np.asarray(sol.states.v[:, :, 0].mean(1))
+    acc = (v[1] - v[0]) / (T / 2)
+    expect = 9.81 * (np.sin(ALPHA_SLIDE) - MU * np.cos(ALPHA_SLIDE))
+    assert abs(acc - expect) < 1e-4 * expect
+    scene, phi0 = incline_scene(ALPHA_STICK)
+    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=2e-5), scene.initial_state(phi=phi0), t1=T, ts=[T / 2, T])
+    x = np.asarray(sol.states.phi[:, :, 0].mean(1))
+    creep = (x[1] - x[0]) / (T / 2)
+    rho = np.tan(ALPHA_STICK) / MU
+    assert abs(creep - 1e-4 * rho / np.sqrt(1 - rho**2)) < 1e-2 * creep
+
+
+def _fixed_step_rollout(scene, x0):
+    """``n`` generalized-α steps of a traced size ``dt``: one compilation for every step size."""
+    @jax.jit
+    def run(dt, n):
+        integ = jb.GeneralizedAlpha(dt=dt)
+        aux = integ.init(scene, x0, 0.0)
+
+        def body(i, c):
+            s, a, ok = c
+            s, a, st = integ.step(scene, s, a, i * dt, x0)
+            return s, a, ok & st.converged
+
+        s, _, ok = jax.lax.fori_loop(0, n, body, (x0, aux, jnp.asarray(True)))
+        return s.phi.mean(0), ok
+
+    return run
+
+
+def test_friction_converges_with_the_step_generalized_alpha():
+    """Generalized-α with friction inside its Newton solve (normal force of the step's end
+    configuration, not lagged): a rod sliding down the incline with a transverse initial velocity
+    (both coefficients act; stick velocity 2 cm/s so the friction law is resolved) converges at
+    second order to the fine-step answer (measured orders 2.08, 2.06, 2.02)."""
+    scene, phi0 = incline_scene(ALPHA_SLIDE, vs=0.02)
+    x0 = scene.initial_state(phi=phi0, v=jnp.zeros((5, 3)).at[:, 1].set(0.02))
+    run = _fixed_step_rollout(scene, x0)
+    T = 0.04
+    ref, ok = run(jnp.asarray(T / 320), 320)
+    assert ok
+    errs = []
+    for n in (5, 10, 20):
+        x, ok = run(jnp.asarray(T / n), n)
+        assert ok
+        errs.append(float(jnp.linalg.norm(x - ref)))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 1.8), orders
+    assert errs[-1] < 3e-4 * float(jnp.linalg.norm(ref))  # 20 steps of 2 ms
+
+
+# --------------------------------------------------------------------------- bad input
+def test_bad_input_is_refused_by_name():
+    rod = rod_of(4)
+    # the first Gauss point of element 0, s = ½ − √(3/5)/2, is 1.4087 mm from the sphere's centre
+    depth = 2e-3 - (0.5 - np.sqrt(0.15)) * 0.0125
+    with pytest.raises(ValueError, match=rf"element 0 penetrates obstacle 1 \(Sphere\) by {depth:.4g} m"):
+        c = Contact((HalfSpace((0.0, 0.0, -0.1)), Sphere((0.0, 0.0, 0.0), 1e-3)), R_ROD, 1.0, 1e-5)
+        jb.Scene(rod, contact=c).initial_state()
+    with pytest.raises(ValueError, match="Contact.radius"):
+        Contact((HalfSpace(),), 0.0, 1.0, 1e-5)
+    with pytest.raises(ValueError, match="Contact.stiffness"):
+        Contact((HalfSpace(),), R_ROD, -1.0, 1e-5)
+    with pytest.raises(ValueError, match="Friction.axial"):
+        Friction(-0.1, 0.1)
+    with pytest.raises(ValueError, match="Friction.transverse"):
+        Friction(0.1, -0.1)
+    with pytest.raises(ValueError, match=r"radii\[1\] \(radius along the centreline\)"):
+        VesselTree([np.zeros((2, 3)) + [[0, 0, 0], [1, 0, 0]], np.array([[1.0, 0, 0], [2, 0, 0]])], [[1.0, 1.0], [1.0, 0.0]])
+    with pytest.raises(ValueError, match="contact.radius must be a scalar or one per element"):
+        jb.Scene(rod, contact=Contact((HalfSpace(),), jnp.full((3,), R_ROD), 1.0, 1e-5))
+
+
+def test_no_contact_compiles_the_same_step():
+    """A scene without obstacles compiles exactly today's step; with a floor the step is larger."""
+    from test_scene_cost import n_eqns
+
+    rod = rod_of(6)
+    g = jnp.array([0.0, 0.0, -9.81])
+    bare = n_eqns(jb.Scene(rod, gravity=g))
+    assert n_eqns(jb.Scene(rod, gravity=g, contact=None)) == bare
+    floor = Contact((HalfSpace((0.0, 0.0, -0.01)),), R_ROD, 1.0, 1e-5)
+    assert n_eqns(jb.Scene(rod, gravity=g, contact=floor)) > bare
