@@ -63,7 +63,7 @@ class Material(eqx.Module):
         check_positive("E (Young's modulus)", E)
         check_positive("rho (density)", rho)
         if nu is not None:
-            a = np.asarray(nu) if not isinstance(nu, jax.core.Tracer) else None
+            a = np.asarray(nu, np.float64) if not isinstance(nu, jax.core.Tracer) else None  # float32 0.5 is not above 0.5 + 1e-12
             if a is not None and (np.any(a <= -1) or np.any(a >= 0.5 + 1e-12)):
                 raise ValueError(f"nu (Poisson ratio) must lie in (-1, 0.5]; got {nu}")
             G = jnp.asarray(E) / (2 * (1 + jnp.asarray(nu)))
