@@ -1,4 +1,9 @@
-"""A dependency-free progress bar for rollouts: simulated time, rate and ETA on stderr."""
+"""A progress bar for rollouts: simulated time, rate and ETA on stderr.
+
+Kept instead of ``tqdm``/``rich`` (no dependency, and two things they do not do out of the box):
+the rate and ETA leave out the first chunk, which compiles the rollout, and a stream that is not
+a terminal (a log file, a batch job) gets one plain line per update instead of carriage-return
+redraws."""
 
 from __future__ import annotations
 
@@ -41,8 +46,9 @@ class ProgressBar:
         eta = (t_end - t) / rate if rate == rate and rate > 0 else float("nan")
         fill = int(round(frac * self.width))
         bar = "#" * fill + "-" * (self.width - fill)
+        speed = f"rate {rate:.3g} sim-s/s" if rate == rate else ("rate ? (measuring)" if self.calls > 1 else "compiling the rollout")
         line = (f"{self.label} [{bar}] {100 * frac:5.1f}%  t = {t:.4g}/{t_end:.4g} s  "
-                f"rate {rate:.3g} sim-s/s  elapsed {_fmt_s(now - self.start)}  ETA {_fmt_s(eta)}")
+                f"{speed}  elapsed {_fmt_s(now - self.start)}  ETA {_fmt_s(eta)}")
         if self.tty:
             self.stream.write("\r" + line + ("\n" if frac >= 1 else ""))
         else:

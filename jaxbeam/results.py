@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_to_file", "load_results", "Results", "RunInfo", "has_h5py", "UNITS"]
+__all__ = ["run_to_file", "load_results", "static_results", "write_results", "Results", "RunInfo", "has_h5py", "UNITS"]
 
 UNITS = {"ts": "s", "phi": "m", "R": "1", "v": "m/s", "omega": "rad/s (body frame)", "energy": "J",
          "stats/residual": "1 (relative)", "stats/iterations": "count"}
@@ -197,11 +197,54 @@ def load_results(path) -> Results:
     return Results(data, attrs, w.path)
 
 
+def static_results(spec, result, scene=None, t=0.0) -> Results:
+    """A one-save :class:`Results` of a static equilibrium ``result`` (a
+    :class:`jaxbeam.StaticResult`) of ``spec``: the same layout as a run's file (so ``jaxbeam plot``
+    reads it), ``stats/*`` the Newton iterations, residual and convergence, and attributes
+    ``kind = "static"``, ``load_factor``, ``stability``, ``critical_factor``, ``steps``."""
+    import jax.numpy as jnp
+
+    from .diagnostics import energies
+
+    scene = spec.build_scene() if scene is None else scene
+    state = result.state
+    dtype = np.asarray(state.phi).dtype
+    data = {"ts": np.asarray([t], dtype)}
+    data.update({k: np.asarray(getattr(state, k))[None] for k in _TRAJ})
+    e = energies(scene, state, jnp.asarray(t, dtype))
+    for k in _ENERGY[:-1]:
+        data[f"energy/{k}"] = np.asarray(getattr(e, k))[None]
+    data["energy/total"] = np.asarray(e.total)[None]
+    data["stats/iterations"] = np.asarray([int(result.iterations)], np.int32)
+    data["stats/residual"] = np.asarray([float(result.residual)], dtype)
+    data["stats/converged"] = np.asarray([bool(result.converged)])
+    text = spec.text("toml")
+    attrs = {"format": "jaxbeam-results", "version": 1, "kind": "static", "scene_text": text,
+             "scene_source": spec.source_text or text, "versions": json.dumps(_versions()),
+             "units": json.dumps(UNITS), "t0": t, "t_end": t, "n_planned": 1, "n_saved": 1, "complete": True,
+             "failed_step": -1, "load_factor": float(result.load_factor), "stability": float(result.stability),
+             "critical_factor": float(result.critical_factor), "steps": int(result.steps)}
+    return Results(data, attrs, Path("static"))
+
+
+def write_results(results: Results, path, fmt=None) -> Path:
+    """Write ``results`` (e.g. from :func:`static_results`) to ``path`` (``.h5``, or ``.npz``);
+    returns the path written."""
+    w = _writer(path, fmt)
+    w.create({k: v for k, v in results.attrs.items() if k != "n_saved"}, results.data)
+    return w.path
+
+
 # ------------------------------------------------------------------------------------ running
 @dataclasses.dataclass
 class RunInfo:
-    """Timing of :func:`run_to_file` (s): ``wall`` total, ``compute`` inside the compiled rollout
-    (compilation included), ``io`` writing, ``diagnostics`` energies, ``progress`` the bar."""
+    """Timing of :func:`run_to_file` (s): ``wall`` total, ``build`` reading the scene, building it
+    and its initial energies (JAX's first use included), ``compute`` inside the compiled rollout
+    (compilation included) plus ``setup`` (the checks of state and step, e.g. the explicit
+    stability estimate, and the carried-data initialisation, their compilation included), ``io``
+    writing, ``diagnostics`` copying each chunk's rows (states, energies, statistics) to the host,
+    ``progress`` the bar. ``first_chunk`` is the first chunk's compute time (it compiles the
+    rollout) for its ``first_steps`` steps; ``n_steps`` steps were computed in all."""
 
     path: Path
     n_saved: int
@@ -214,11 +257,51 @@ class RunInfo:
     resumed_from: int = 0
     complete: bool = False
     chunk_saves: int = 0
+    build: float = 0.0
+    setup: float = 0.0
+    first_chunk: float = 0.0
+    first_steps: int = 0
+    n_steps: int = 0
 
     @property
     def overhead(self) -> float:
         """Fraction of wall time not spent in the rollout (I/O, diagnostics, progress, Python)."""
         return 1.0 - self.compute / self.wall if self.wall > 0 else 0.0
+
+    @property
+    def steps_per_second(self) -> float | None:
+        """Steps per second of the compiled rollout after the first chunk (None: one chunk only)."""
+        later = self.compute - self.setup - self.first_chunk
+        steps = self.n_steps - self.first_steps
+        return steps / later if steps > 0 and later > 0 else None
+
+    @property
+    def compile_seconds(self) -> float | None:
+        """Estimated compilation time of the rollout: the first chunk's time less its steps at
+        the later chunks' rate (None: one chunk only)."""
+        rate = self.steps_per_second
+        return None if rate is None else max(0.0, self.first_chunk - self.first_steps / rate)
+
+    def summary(self) -> str:
+        """What the run wrote and where its wall time went, in words (``jaxbeam run`` prints it)."""
+        rollout = self.compute - self.setup
+        head = (f"wrote {self.path}: {self.n_saved} saves in {self.n_chunks} chunks, {self.n_steps} steps"
+                + (f" (resumed at save {self.resumed_from})" if self.resumed_from else "")
+                + ("" if self.complete else " [incomplete]") + ".")
+        comp, rate = self.compile_seconds, self.steps_per_second
+        if comp is None:
+            roll = f"{rollout:.3f} s rollout (compilation included: one chunk)"
+        else:
+            roll = (f"{rollout:.3f} s rollout = ≈{comp:.3f} s compiling + {rollout - comp:.3f} s stepping "
+                    f"at {rate:.4g} steps/s ({1e6 / rate:.3g} µs/step)")
+        per_chunk = self.diagnostics + self.io + self.progress
+        other = max(self.wall - self.build - self.compute - per_chunk, 0.0)
+        return (f"{head} Wall time {self.wall:.3f} s = {self.build:.3f} s building the scene (JAX start-up, initial "
+                f"energies) + {self.setup:.3f} s checks (stability estimate, compilation included) + {roll} + "
+                f"{self.diagnostics:.3f} s copying results to the host + {self.io:.3f} s writing the file + "
+                f"{1e3 * self.progress:.2f} ms progress bar + {other:.3f} s other; the cost of writing in chunks "
+                f"(copying, writing, progress, other) is {100 * (per_chunk + other) / max(self.wall, 1e-300):.1f} % "
+                "of the wall time.")
 
 
 def _chunk_rows(out, ts, n):
@@ -305,23 +388,28 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
                  "units": json.dumps(UNITS), "dt": rs.dt, "t0": rs.t0, "t_end": rs.t_end,
                  "n_planned": len(ts_all), "complete": len(ts_all) == 1, "failed_step": -1,
                  "integrator": repr(integrator)}
+        n = 1
+    info.build = time.perf_counter() - t_start - info.io
+    t = time.perf_counter()  # state and settings checked once, before a file is written (chunks run the compiled rollout directly)
+    state.check("initial state" if not info.resumed_from else f"{w.path}: last saved state")
+    integrator.check(scene, state)
+    aux = _init_aux(scene, integrator, state, float(ts_all[n - 1]))
+    info.setup = time.perf_counter() - t
+    if not info.resumed_from:
         t = time.perf_counter()
         w.create(attrs, first)
         info.io += time.perf_counter() - t
-        n = 1
     if progress is not None:
         t = time.perf_counter()
         progress(float(ts_all[n - 1]), rs.t0, rs.t_end)
         info.progress += time.perf_counter() - t
-    t = time.perf_counter()  # state and settings checked once (chunks run the compiled rollout directly)
-    state.check("initial state" if not info.resumed_from else f"{w.path}: last saved state")
-    integrator.check(scene, state)
-    aux = _init_aux(scene, integrator, state, float(ts_all[n - 1]))
+    t = time.perf_counter()
     if info.resumed_from and saved_aux is not None:  # the carried state written with the last chunk
         leaves, tree = jax.tree.flatten(aux)
         if len(saved_aux) == len(leaves) and all(saved_aux[i].shape == x.shape for i, x in enumerate(leaves)):
             aux = jax.tree.unflatten(tree, [jnp.asarray(saved_aux[i], x.dtype) for i, x in enumerate(leaves)])
-    info.compute += time.perf_counter() - t
+    info.setup += time.perf_counter() - t
+    info.compute += info.setup
     slept = 0.0
     # one compiled rollout for any chunk length up to `cap` saves (a traced save count): chunks
     # are sized from the measured compute time without recompiling
@@ -342,6 +430,9 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
         aux, state = out[5], out[6]
         dt_chunk = time.perf_counter() - t
         info.compute += dt_chunk
+        info.n_steps += int(np.sum(steps))
+        if info.n_chunks == 0:
+            info.first_chunk, info.first_steps = dt_chunk, int(np.sum(steps))
         t = time.perf_counter()
         rows, flags = _chunk_rows(out, ts_all[n:m], m - n)
         info.diagnostics += time.perf_counter() - t

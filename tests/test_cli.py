@@ -129,9 +129,15 @@ def test_cli_run_info_plot(tiny, tmp_path, capsys):
     out = tmp_path / "cli.h5"
     assert main(["run", str(scene_path), "-o", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "100.0%" in err and "ETA" in err and "overhead" in err
+    assert "100.0%" in err and "ETA" in err
+    # the closing line says what its numbers are
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("jaxbeam run: wrote") and "31 saves" in line and "300 steps" in line
+    for words in ("checks (stability estimate", "compiling", "stepping at", "steps/s", "writing the file", "of the wall time"):
+        assert words in line, words
     assert np.array_equal(load_results(out)["phi"], load_results(d / "ref.h5")["phi"])
     assert main(["run", str(scene_path), "-o", str(out)]) == 2  # exists: needs --resume/--overwrite
+    assert "--resume" in capsys.readouterr().err
     assert main(["info", str(EX / "P2.toml"), "--set", "rod.n_elements=5"]) == 0
     o = capsys.readouterr().out
     assert "magneto-elastic number" in o and "4" in o.split("magneto-elastic number")[1][:40]
@@ -142,13 +148,138 @@ def test_cli_run_info_plot(tiny, tmp_path, capsys):
     assert (tmp_path / "pics" / "vtk" / "rod_00030.vtp").exists()
 
 
-def test_cli_bad_scene_and_static(tmp_path, capsys):
+def _one_paragraph(err, *words):
+    """stderr of a failed command: one paragraph (no blank line), no traceback, the given words."""
+    text = err.strip()
+    assert text and "Traceback" not in text and "\n\n" not in text, text
+    assert text.startswith("jaxbeam "), text
+    for w in words:
+        assert w in text, (w, text)
+    return text
+
+
+def test_cli_bad_inputs_end_in_one_paragraph(tiny, tmp_path, capsys):
+    _, scene_path, _, _ = tiny
     bad = tmp_path / "bad.toml"
     bad.write_text((EX / "P1.toml").read_text().replace("length = 0.05", "length = -0.05"))
-    assert pytest.raises(SystemExit, main, ["info", str(bad)]).value.code == 2
-    assert "rod.length" in capsys.readouterr().err
-    import jaxbeam
+    no_e = tmp_path / "noE.toml"
+    no_e.write_text("\n".join(l for l in (EX / "P1.toml").read_text().splitlines() if not l.startswith("E = ")))
+    cases = [
+        (["info", str(tmp_path / "missing.toml")], 2, ("no such scene file", "missing.toml")),
+        (["info", str(tmp_path)], 2, ("is a folder",)),
+        (["info", str(tmp_path / "scene.yaml")], 2, ("no such scene file",)),
+        (["info", str(bad)], 2, ("rod.length",)),
+        (["info", str(scene_path), "--set", "rod.n_elements"], 2, ("KEY=VALUE",)),
+        (["info", str(scene_path), "--set", "rod.n_elements=five"], 2, ("not a TOML value",)),
+        (["plot", str(tmp_path / "nothing.h5"), "-o", str(tmp_path / "p")], 2, ("no such results file",)),
+        (["run", str(scene_path), "-o", str(tmp_path / "no" / "dir" / "r.h5")], 2, ("does not exist",)),
+        (["run", str(scene_path), "-o", str(tmp_path)], 2, ("is a folder",)),
+    ]
+    for argv, code, words in cases:
+        assert main(argv) == code, argv
+        _one_paragraph(capsys.readouterr().err, *words)
+    # a required key missing is reported once, with its unit
+    assert main(["info", str(no_e)]) == 2
+    err = _one_paragraph(capsys.readouterr().err, "1 problem(s)", "rod.material.E", "in Pa")
+    assert err.count("rod.material.E") == 1
+    # --debug: the exception itself
+    with pytest.raises(Exception, match="missing.toml"):
+        main(["--debug", "info", str(tmp_path / "missing.toml")])
+    with pytest.raises(Exception, match="rod.length"):
+        main(["info", str(bad), "--debug"])
 
-    rc = main(["static", str(EX / "P1.toml"), "--set", "rod.n_elements=5"])
-    if not hasattr(jaxbeam, "solve_static"):
-        assert rc == 3 and "solve_static" in capsys.readouterr().err
+
+def test_cli_process_exit_status_and_traceback_only_with_debug(tmp_path):
+    # the console script's view: exit status and stderr of a separate process (fails before JAX loads)
+    run = lambda *a: subprocess.run([sys.executable, "-m", "jaxbeam.cli", *a], capture_output=True, text=True, timeout=120)
+    p = run("info", str(tmp_path / "missing.toml"))
+    assert p.returncode == 2 and p.stderr.count("\n") == 1
+    _one_paragraph(p.stderr, "no such scene file")
+    p = run("--debug", "info", str(tmp_path / "missing.toml"))
+    assert p.returncode != 0 and "Traceback" in p.stderr
+
+
+def test_cli_unstable_step_and_failed_run_name_the_scene_keys(tiny, tmp_path, capsys):
+    _, scene_path, _, _ = tiny
+    out = tmp_path / "u.h5"
+    assert main(["run", str(scene_path), "-o", str(out), "-q", "--set", "integrator.dt=1e-4"]) == 2
+    _one_paragraph(capsys.readouterr().err, "exceeds the explicit stability estimate", "integrator.dt",
+                   "integrator.options.check_stability = false", 'integrator.kind = "generalized_alpha"')
+    assert not out.exists()  # refused before a file is written
+    # with the check off the explicit step blows up: the failure names the step and the key
+    assert main(["run", str(scene_path), "-o", str(out), "-q", "--set", "integrator.dt=1e-4",
+                 "--set", "integrator.options.check_stability=false"]) == 1
+    err = _one_paragraph(capsys.readouterr().err, "the simulation failed", "at step", "integrator.dt", str(out))
+    assert "throw=False" not in err
+
+
+def test_cli_failed_static_solve_names_the_options(tiny, capsys, monkeypatch):
+    import jaxbeam.statics as st
+
+    _, scene_path, _, _ = tiny
+
+    def fails(scene, **kw):
+        raise st.StaticSolveError(
+            "load continuation did not converge: reached load factor 0.25 of the requested level (residual 0.3, "
+            "40 Newton iterations). Try a better initial guess (init=), a smaller first_step, more max_steps, "
+            "continuation='arclength' (limit points, sharp turns of the path), or a finer mesh; pass "
+            "raise_on_failure=False to get the partial result.")
+
+    monkeypatch.setattr(st, "solve_static", fails)
+    assert main(["static", str(scene_path)]) == 1
+    err = _one_paragraph(capsys.readouterr().err, "no equilibrium found", "--first-step", "--max-steps",
+                         "--continuation arclength")
+    assert "raise_on_failure" not in err and "init=" not in err
+
+
+def test_cli_static_summary_results_and_pictures(tmp_path, capsys):
+    """A cantilever under its weight (P1, N = 5): the summary's reaction at the clamp carries the
+    whole weight m·g (force balance of the discrete rod) and the tip sags below the axis."""
+    import h5py
+
+    out, pics = tmp_path / "st.h5", tmp_path / "pics"
+    rc = main(["static", str(EX / "P1.toml"), "--set", "rod.n_elements=5", "-o", str(out), "--plot", str(pics)])
+    o = capsys.readouterr().out
+    assert rc == 0, o
+    for words in ("converged", "Newton iterations", "residual", "tip position", "reaction at the left end (clamped)",
+                  "stability", "stable"):
+        assert words in o, words
+    line = next(l for l in o.splitlines() if "reaction at the left end" in l)
+    fz = float(line.split("force [")[1].split("]")[0].split(",")[2])
+    mass = 2000.0 * np.pi * 1e-3**2 * 0.05
+    np.testing.assert_allclose(fz, mass * 9.81, rtol=2e-5)  # printed to 5 digits
+    tip = [float(x) for x in next(l for l in o.splitlines() if "tip position" in l).split("[")[1].split("]")[0].split(",")]
+    assert tip[2] < 0 and 0 < tip[0] < 0.05
+    r = load_results(out)
+    assert r.attrs["kind"] == "static" and len(r.ts) == 1 and r.attrs["stability"] > 0
+    np.testing.assert_allclose(r["phi"][0, -1], tip, rtol=1e-4, atol=1e-9)
+    assert r["stats/iterations"][0] > 0 and bool(r["stats/converged"][0])
+    with h5py.File(out) as f:
+        assert f.attrs["format"] == "jaxbeam-results"
+    for f in ("snapshots.png", "strains.png"):
+        assert (pics / f).stat().st_size > 0
+    # the results file of a static solve is a results file: `jaxbeam plot` draws it
+    assert main(["plot", str(out), "-o", str(tmp_path / "again")]) == 0
+    assert (tmp_path / "again" / "snapshots.png").exists()
+
+
+def test_cli_info_says_damping_lowers_the_explicit_step(tmp_path, capsys):
+    """Kelvin–Voigt damping with a 5 % first-mode ratio (α = 2ζ₁/ω₁): the explicit limit drops
+    by the factor of the damped Störmer–Verlet bound 1/(√(1+ζ²) − ζ) at ω_max, and info says so."""
+    argv = ["info", str(EX / "P2.toml"), "--set", "rod.n_elements=5"]
+    assert main(argv) == 0
+    plain = capsys.readouterr().out
+    assert "Kelvin–Voigt" not in plain
+    w1 = 2 * np.pi * 5.596
+    alpha = 2 * 0.05 / w1
+    assert main(argv + ["--set", 'damping.kind="kelvin_voigt"', "--set", f"damping.alpha={alpha!r}"]) == 0
+    o = capsys.readouterr().out
+    line = next(l for l in o.splitlines() if "Kelvin–Voigt damping lowers the explicit stable step" in l)
+    assert "generalized_alpha" in line and "ζ₁ = α·ω₁/2 = 0.05" in line
+    factor = float(line.split("step ")[1].split("×")[0])
+    undamped = float(line.split("dt_max ≈ ")[1].split(" s")[0])
+    omega = 0.9 * 2 / undamped
+    zeta = 0.5 * omega * alpha
+    np.testing.assert_allclose(factor, 1 / (np.sqrt(1 + zeta**2) - zeta), rtol=1e-2)  # both printed to 3 digits
+    assert factor > 10
+    assert 'suggested: integrator.kind = "generalized_alpha"' in o
