@@ -259,7 +259,15 @@ def _writable(path):
 
 
 def cmd_plot(args):
-    files = _pictures(_existing(args.results, "results file"), args.output, args)
+    from .results import load_results
+
+    path = _existing(args.results, "results file")
+    try:
+        results = load_results(path)
+    except Exception as e:  # noqa: BLE001 - h5py/NumPy/JSON errors of a file that is not ours
+        raise CliError(f"{path} is not a results file of `jaxbeam run` or `jaxbeam static` (.h5 or .npz): "
+                       f"{type(e).__name__}: {e}") from e
+    files = _pictures(results, args.output, args)
     for f in files:
         print(f)
     return 0
@@ -436,6 +444,10 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     debug = getattr(args, "debug", False)
     try:
+        # input files are checked before JAX starts (a seconds-long import), so a wrong path answers at once
+        for attr, what in (("scene", "scene file"), ("results", "results file")):
+            if getattr(args, attr, None) is not None:
+                _existing(getattr(args, attr), what)
         _x64()
         return int(args.fn(args) or 0)
     except KeyboardInterrupt:

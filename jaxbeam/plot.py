@@ -207,12 +207,15 @@ def plot_energies(ts, energy: dict, conservative=True):
     scale = max(float(np.max(np.abs(parts))) if parts else 0.0, float(np.max(np.abs(H))), 1e-300)
     dH = np.abs(H - H[0])
     t = np.asarray(ts, float)
-    # exact zeros (H₀ itself, bitwise-equal energies) sit at the round-off level of H on the log axis
-    floor = max(float(np.finfo(H.dtype).eps) * scale, 1e-300)
-    y = np.maximum(dH[1:], floor)
-    b.semilogy(t[1:], y, "-", color="C3")
-    if len(y):
-        b.set_ylim(bottom=max(floor, float(np.min(y)) / 10) / 1.5)
+    # exact zeros (bitwise-equal energies) have no place on a log axis: they are gaps, marked below
+    y = np.where(dH[1:] > 0, dH[1:], np.nan)
+    b.semilogy(t[1:], y, ".-", color="C3", ms=3)
+    zero = dH[1:] == 0
+    if np.any(zero) and np.any(~zero):
+        lo = float(np.nanmin(y)) / 3
+        b.plot(t[1:][zero], np.full(int(zero.sum()), lo), "v", color="C3", ms=4, label="|H − H₀| = 0 exactly")
+        b.legend(fontsize=7, loc="best")
+        b.set_ylim(bottom=lo / 2)
     b.set_xlabel("t (s)"), b.set_ylabel("|H − H₀| (J)")
     b.set_title("energy error" if conservative else "energy change (dissipated or supplied, plus error)")
     sec = b.secondary_yaxis("right", functions=(lambda y: y / scale, lambda y: y * scale))

@@ -285,22 +285,23 @@ class RunInfo:
     def summary(self) -> str:
         """What the run wrote and where its wall time went, in words (``jaxbeam run`` prints it)."""
         rollout = self.compute - self.setup
-        head = (f"wrote {self.path}: {self.n_saved} saves in {self.n_chunks} chunks, {self.n_steps} steps"
+        chunks = f"{self.n_chunks} chunk{'s' if self.n_chunks != 1 else ''}"
+        head = (f"wrote {self.path}: {self.n_saved} saves in {chunks}, {self.n_steps} steps"
                 + (f" (resumed at save {self.resumed_from})" if self.resumed_from else "")
                 + ("" if self.complete else " [incomplete]") + ".")
         comp, rate = self.compile_seconds, self.steps_per_second
         if comp is None:
-            roll = f"{rollout:.3f} s rollout (compilation included: one chunk)"
+            roll = f"{rollout:.3g} s rollout (compilation included; a run of several chunks separates it)"
         else:
-            roll = (f"{rollout:.3f} s rollout = ≈{comp:.3f} s compiling + {rollout - comp:.3f} s stepping "
-                    f"at {rate:.4g} steps/s ({1e6 / rate:.3g} µs/step)")
+            roll = (f"{rollout:.3g} s rollout (≈{comp:.3g} s compiling + {rollout - comp:.3g} s stepping at "
+                    f"{rate:.3g} steps/s, {1e6 / rate:.3g} µs/step)")
         per_chunk = self.diagnostics + self.io + self.progress
         other = max(self.wall - self.build - self.compute - per_chunk, 0.0)
-        return (f"{head} Wall time {self.wall:.3f} s = {self.build:.3f} s building the scene (JAX start-up, initial "
-                f"energies) + {self.setup:.3f} s checks (stability estimate, compilation included) + {roll} + "
-                f"{self.diagnostics:.3f} s copying results to the host + {self.io:.3f} s writing the file + "
-                f"{1e3 * self.progress:.2f} ms progress bar + {other:.3f} s other; the cost of writing in chunks "
-                f"(copying, writing, progress, other) is {100 * (per_chunk + other) / max(self.wall, 1e-300):.1f} % "
+        return (f"{head} Wall time {self.wall:.3g} s = {self.build:.3g} s building the scene (JAX start-up, initial "
+                f"energies) + {self.setup:.3g} s checks (stability estimate, compilation included) + {roll} + "
+                f"{self.diagnostics:.3g} s copying results to the host + {self.io:.3g} s writing the file + "
+                f"{1e3 * self.progress:.3g} ms progress bar + {other:.3g} s other; writing in chunks (copying, "
+                f"writing, progress, other) costs {100 * (per_chunk + other) / max(self.wall, 1e-300):.2g} % "
                 "of the wall time.")
 
 

@@ -1,5 +1,9 @@
 """VTK export of rod states: XML PolyData (``.vtp``) polylines with the material frame vectors
-``d1, d2, d3`` (columns of R) and velocities as point data, and ``.pvd`` time series for ParaView."""
+``d1, d2, d3`` (columns of R) and velocities as point data, and ``.pvd`` time series for ParaView.
+
+Written directly with NumPy rather than through meshio: meshio writes ``.vtu`` unstructured grids
+but neither ``.vtp`` polylines nor ``.pvd`` collections (its time series are XDMF + HDF5), so it
+would replace only the few lines of :func:`write_vtp` and add a dependency."""
 
 from __future__ import annotations
 

@@ -172,6 +172,7 @@ def test_cli_bad_inputs_end_in_one_paragraph(tiny, tmp_path, capsys):
         (["info", str(scene_path), "--set", "rod.n_elements"], 2, ("KEY=VALUE",)),
         (["info", str(scene_path), "--set", "rod.n_elements=five"], 2, ("not a TOML value",)),
         (["plot", str(tmp_path / "nothing.h5"), "-o", str(tmp_path / "p")], 2, ("no such results file",)),
+        (["plot", str(scene_path), "-o", str(tmp_path / "p")], 2, ("is not a results file",)),
         (["run", str(scene_path), "-o", str(tmp_path / "no" / "dir" / "r.h5")], 2, ("does not exist",)),
         (["run", str(scene_path), "-o", str(tmp_path)], 2, ("is a folder",)),
     ]

@@ -53,17 +53,19 @@ def test_cli_module_imports_without_jax():
     assert out.split() == ["False", "False"]
 
 
-def test_help_and_argument_errors_do_not_import_jax():
+def test_help_argument_errors_and_missing_files_do_not_import_jax():
     code = ("import sys, jaxbeam.cli\n"
             "for argv in (['--help'], ['run'], ['nosuchcommand'], ['run', 'x.toml', '-o', 'y.h5', '--chunk-saves', 'many']):\n"
             "    try:\n"
             "        jaxbeam.cli.main(argv)\n"
             "    except SystemExit as e:\n"
             "        print(argv[0], e.code, file=sys.stderr)\n"
+            "print('missing', jaxbeam.cli.main(['info', 'no-such-scene.toml']), file=sys.stderr)\n"
             "print('jax' in sys.modules)\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.stdout.strip().splitlines()[-1] == "False", proc.stderr
     assert "--help 0" in proc.stderr and "nosuchcommand 2" in proc.stderr and "Traceback" not in proc.stderr
+    assert "no such scene file" in proc.stderr and "missing 2" in proc.stderr  # a wrong path answers before JAX loads
     assert "usage: jaxbeam" in proc.stdout
 
 

@@ -95,7 +95,10 @@ def test_energy_error_on_log_axis_shows_both_magnitudes(motion):
     assert lo < 2e-9 and hi > 1e-4  # both ends visible on one axis
     y = b.get_lines()[0].get_ydata()
     np.testing.assert_allclose(y[[0, 1, 3]], [2e-9, 1e-4, 5e-5], rtol=1e-6)
-    assert np.all(y > 0)  # exact zeros are drawn at the round-off level, not dropped by the log axis
+    # an exact zero is a gap in the line, marked by its own symbol below the smallest error
+    assert np.isnan(y[5]) and np.all(y[np.arange(len(y)) != 5] > 0)
+    marks = b.get_lines()[1]
+    assert marks.get_xdata()[0] == ts[6] and 0 < marks.get_ydata()[0] < 2e-9
     # second axis: relative to the largest energy part
     assert any("max|part|" in a.get_ylabel() for a in b.child_axes)
     assert plot.plot_energies(ts, energy, conservative=False).axes[1].get_title().startswith("energy change")
