@@ -53,9 +53,10 @@ def p3(n):
 def rollout(scene, t1, ts, dt=DT, checkpoint="steps"):
     """Explicit rollout from rest, saved at ``ts`` (non-finite states give a NaN loss, no raise).
     Reverse mode stores every step's input (``checkpoint="steps"``: a few MB for these rods and
-    horizons, and the fastest gradient; pass ``True`` for √-memory)."""
-    return jb.simulate(scene, jb.ExplicitLGVI(dt=dt, check_stability=False), t1=t1, ts=ts, throw=False,
-                       checkpoint=checkpoint)
+    horizons, and the fastest gradient; pass ``True`` for √-memory). The stability check runs on
+    the concrete scenes (the targets); inside the optimiser's gradient the scene is traced and
+    the check is skipped (``Solution.stability_check`` says so)."""
+    return jb.simulate(scene, jb.ExplicitLGVI(dt=dt), t1=t1, ts=ts, throw=False, checkpoint=checkpoint)
 
 
 def save_times(t_from, t_to, dt_save):

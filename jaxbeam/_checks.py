@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-__all__ = ["concrete", "check_positive", "check_nonnegative", "check_finite", "check_rotations"]
+__all__ = ["concrete", "is_traced", "check_positive", "check_nonnegative", "check_finite", "check_rotations"]
 
 
 def concrete(x):
@@ -20,6 +20,12 @@ def concrete(x):
         return np.asarray(x)
     except Exception:  # pragma: no cover - abstract values of other kinds
         return None
+
+
+def is_traced(tree):
+    """True if any leaf of ``tree`` is a tracer (the values are abstract: under ``jit``, ``grad``
+    or ``vmap``), so host-side checks of its values cannot run."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(tree))
 
 
 def check_finite(name, x):

@@ -150,10 +150,9 @@ class PlanarLGVI(AbstractIntegrator):
         if not self.dt > 0:
             raise ValueError(f"dt must be positive; got {self.dt}")
         check_planar(scene)
-        if self.check_stability:
-            from .integrators.explicit import ExplicitLGVI
+        from .integrators.explicit import ExplicitLGVI
 
-            ExplicitLGVI(self.dt).check(scene, state)
+        return ExplicitLGVI(self.dt, check_stability=self.check_stability).check(scene, state)  # the report
 
     def init(self, scene, state, t):
         xz, th, _, _ = planar_coordinates(state)

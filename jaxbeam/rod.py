@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._checks import check_finite, check_nonnegative, check_positive, check_rotations
+from ._checks import check_finite, check_nonnegative, check_positive, check_rotations, concrete
 from .lie import exp_so3, log_so3, mm, mtm, mtv
 from .xla_options import jit
 
@@ -96,8 +96,8 @@ class TubeSection(eqx.Module):
     def __check_init__(self):
         check_positive("outer_radius", self.outer_radius)
         check_nonnegative("inner_radius", self.inner_radius)
-        a, b = np.asarray(self.outer_radius), np.asarray(self.inner_radius)
-        if np.any(b >= a):
+        a, b = concrete(self.outer_radius), concrete(self.inner_radius)
+        if a is not None and b is not None and np.any(b >= a):
             raise ValueError(f"inner_radius ({b}) must be smaller than outer_radius ({a})")
 
     def properties(self):
@@ -139,6 +139,50 @@ def _per_element(name, x, n, dtype, width=None):
         return jnp.broadcast_to(x, shape)
     except ValueError:
         raise ValueError(f"{name} must be a scalar or have shape {shape}; got {x.shape}") from None
+
+
+def _dipole_per_element(mu, n, dtype):
+    """``mu`` as the (N, 3) dipole density in the material frame: a scalar or an (N,) / (N, 1)
+    array is the magnitude along the material axis e_x (the rod's tangent at rest), a (3,) vector
+    is the same for every element, (N, 3) is per element. With N = 3 a (3,) array is read as
+    one vector; pass (3, 1) for per-element magnitudes."""
+    mu = jnp.asarray(mu, dtype=dtype)
+    axial = lambda m: m[:, None] * jnp.asarray([1.0, 0.0, 0.0], dtype)
+    if mu.ndim == 0:
+        return jnp.broadcast_to(mu * jnp.asarray([1.0, 0.0, 0.0], dtype), (n, 3))
+    if mu.shape == (3,):
+        return jnp.broadcast_to(mu, (n, 3))
+    if mu.shape in ((n,), (n, 1)):
+        return axial(mu.reshape(n))
+    if mu.shape in ((n, 3), (1, 3)):
+        return jnp.broadcast_to(mu, (n, 3))
+    if mu.ndim > 2 and mu.shape[-2:] == (n, 3):  # batch axes first (a stack of rods)
+        return mu
+    raise ValueError(
+        f"mu (dipole moment per length) must be a scalar or (N,) = ({n},) magnitude along the rod's axis, a (3,) "
+        f"vector in the material frame, or (N, 3) = ({n}, 3) per element; got shape {mu.shape}")
+
+
+def _inertia_per_element(rhoJ, n, dtype):
+    """``rhoJ`` as the (N, 3) rotary inertia per length ρ(I_p, I_y, I_z): a scalar or (N,) array
+    is the polar value ρ(I_y + I_z), split evenly between the two bending axes (a round section);
+    a (3,) triple is the same for every element; (N, 3) is per element. With N = 3 a (3,) array
+    is read as the triple; pass (3, 1) for per-element polar values."""
+    rhoJ = jnp.asarray(rhoJ, dtype=dtype)
+    polar = lambda rj: jnp.stack([rj, 0.5 * rj, 0.5 * rj], -1)
+    if rhoJ.ndim == 0:
+        return jnp.broadcast_to(polar(rhoJ), (n, 3))
+    if rhoJ.shape == (3,):
+        return jnp.broadcast_to(rhoJ, (n, 3))
+    if rhoJ.shape in ((n,), (n, 1)):
+        return polar(rhoJ.reshape(n))
+    if rhoJ.shape in ((n, 3), (1, 3)):
+        return jnp.broadcast_to(rhoJ, (n, 3))
+    if rhoJ.ndim > 2 and rhoJ.shape[-2:] == (n, 3):  # batch axes first (a stack of rods)
+        return rhoJ
+    raise ValueError(
+        f"rhoJ (rotary inertia per length) must be a scalar or (N,) = ({n},) polar value ρ(I_y+I_z), a (3,) "
+        f"triple ρ(I_p, I_y, I_z), or (N, 3) = ({n}, 3) per element; got shape {rhoJ.shape}")
 
 
 def nodal_weights(h):
@@ -273,8 +317,12 @@ class Rod(eqx.Module):
         Every property is a scalar or per element ``(N,)``. ``GA`` (shear along y, already
         including the shear correction factor) and ``EI`` (bending about y) also serve for z unless
         ``GA_z`` / ``EI_z`` are given. ``rhoJ`` is scalar/``(N,)`` (then taken as the polar value
-        ``ρ(I_y+I_z)`` split evenly) or ``(N, 3)``. Rest strains are computed with the same
-        discrete strain map as the dynamics, so the rest shape is exactly stress free."""
+        ``ρ(I_y+I_z)`` split evenly), a triple ``(3,)`` ``ρ(I_p, I_y, I_z)`` for every element, or
+        ``(N, 3)``. ``mu`` (dipole moment per length, A·m) is a scalar/``(N,)`` magnitude along the
+        material axis e_x (the first column of ``rest_R``), a ``(3,)`` vector in the material frame
+        or ``(N, 3)``. (With N = 3 a ``(3,)`` array is read as the vector/triple.) Rest strains are
+        computed with the same discrete strain map as the dynamics, so the rest shape is exactly
+        stress free."""
         rest_phi = jnp.asarray(rest_phi)
         dtype = jnp.result_type(rest_phi.dtype, float)
         rest_phi = rest_phi.astype(dtype)
@@ -291,11 +339,8 @@ class Rod(eqx.Module):
         EI = jnp.stack([_per_element("EI", EI, n, dtype), _per_element("EI_z", EI if EI_z is None else EI_z, n, dtype)], -1)
         C = jnp.concatenate([_per_element("EA", EA, n, dtype)[:, None], GA], -1)
         K = jnp.concatenate([_per_element("GJ", GJ, n, dtype)[:, None], EI], -1)
-        if jnp.ndim(rhoJ) < 2:
-            rj = _per_element("rhoJ", rhoJ, n, dtype)
-            rhoJ = jnp.stack([rj, 0.5 * rj, 0.5 * rj], -1)
-        rhoJ = _per_element("rhoJ", rhoJ, n, dtype, 3)
-        mu = _per_element("mu", mu, n, dtype, 3)
+        rhoJ = _inertia_per_element(rhoJ, n, dtype)
+        mu = _dipole_per_element(mu, n, dtype)
         return cls(
             rest_phi=rest_phi,
             rest_R=rest_R,
@@ -369,7 +414,8 @@ class Rod(eqx.Module):
 
         The material frame is ``e_x`` along the rod; for ``direction = e_x`` the rest frames are the
         identity. ``mu`` is the dipole moment per length (A·m) in the material frame: a scalar
-        ``M·A`` gives an axial magnetisation, or pass ``(3,)`` / ``(N, 3)``."""
+        ``M·A`` or an ``(N,)`` array gives an axial magnetisation (along e_x, the rod's axis), or
+        pass a ``(3,)`` vector or ``(N, 3)``."""
         if not isinstance(n_elements, (int, np.integer)) or n_elements < 1:
             raise ValueError(f"n_elements must be a positive integer; got {n_elements!r}")
         check_positive("length", length)
@@ -391,8 +437,7 @@ class Rod(eqx.Module):
         rest_R = jnp.broadcast_to(jnp.asarray(R0, dtype), (n_elements + 1, 3, 3))
         A, I_y, I_z, J_t = section.properties()
         E, G, rho = material.E, material.G, material.rho
-        if jnp.ndim(mu) == 0:
-            mu = jnp.asarray([1.0, 0.0, 0.0], dtype) * jnp.asarray(mu, dtype)
+        mu = _dipole_per_element(mu, n_elements, dtype)
         k = jnp.asarray(shear_correction, dtype)
         return cls.from_rest_shape(
             rest_phi,
@@ -445,9 +490,12 @@ class Rod(eqx.Module):
         return jnp.concatenate([jnp.zeros((1,), self.h.dtype), jnp.cumsum(self.h)])
 
     def with_(self, **changes):
-        """A copy with some fields replaced (``eqx.tree_at`` in one call)."""
+        """A copy with some fields replaced (``eqx.tree_at`` in one call). ``mu`` and ``rhoJ``
+        take the shapes their constructors take (e.g. ``mu`` per element along the axis)."""
         names = list(changes)
-        vals = [jnp.asarray(changes[k], self.dtype) for k in names]
+        norm = {"mu": _dipole_per_element, "rhoJ": _inertia_per_element}
+        vals = [norm[k](changes[k], self.n_elements, self.dtype) if k in norm else jnp.asarray(changes[k], self.dtype)
+                for k in names]
         return eqx.tree_at(lambda r: [getattr(r, k) for k in names], self, vals).validate()
 
 

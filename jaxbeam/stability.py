@@ -6,6 +6,11 @@ power iteration on ``M^{-1/2} H M^{-1/2}`` with Hessian-vector products of the p
 ``√(1+ζ²) − ζ`` under Kelvin–Voigt damping of ratio ζ at ω_max); we
 report ``dt_max = 0.9 · 2/ω_max`` and the analytic bound ``0.9·min(h/c, 2√(ρI/(kGA)))``
 (axial wave and rotary-inertia shear mode, DESIGN.md §3(a)).
+
+The estimate runs on the host with concrete values: under ``jax.jit``/``grad``/``vmap`` the
+scene's values are tracers, so :func:`jaxbeam.simulate` skips the check there and says so in
+``Solution.stability_check``; call :func:`explicit_stability_limit` on the concrete scene to
+check the step of a transformed rollout.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import is_traced
 from .energy import potential_energy
 from .lie import exp_so3
 from .xla_options import filter_jit
@@ -71,15 +77,28 @@ def _power_iteration(scene, phi, R, iterations):
 
 
 def highest_frequency(scene, state=None, iterations=200):
-    """Estimate of the highest angular frequency (rad/s) of the linearised rod about ``state``."""
+    """Estimate of the highest angular frequency (rad/s) of the linearised rod about ``state``
+    (concrete values only: raises ``ValueError`` under ``jit``/``grad``/``vmap``)."""
+    if is_traced((scene, state)):
+        raise ValueError(
+            "the stability estimate needs concrete values, but the scene or state is traced (inside "
+            "jax.jit/grad/vmap): call it outside the transformation, on the scene built from concrete "
+            "parameters")
     phi = scene.rod.rest_phi if state is None else state.phi
     R = scene.rod.rest_R if state is None else state.R
-    lam = float(_power_iteration(scene, phi, R, iterations))
+    with jax.ensure_compile_time_eval():  # concrete values inside an outer trace: evaluate now
+        lam = float(_power_iteration(scene, phi, R, iterations))
     return float(np.sqrt(max(lam, 0.0)))
 
 
 def explicit_stability_limit(scene, state=None, safety=0.9, iterations=200):
-    """:class:`StabilityEstimate` of the explicit integrator's largest stable step."""
+    """:class:`StabilityEstimate` of the explicit integrator's largest stable step (concrete
+    values only; evaluated at once also when called while an outer ``jit`` is tracing)."""
+    with jax.ensure_compile_time_eval():
+        return _explicit_stability_limit(scene, state, safety, iterations)
+
+
+def _explicit_stability_limit(scene, state, safety, iterations):
     rod = scene.rod
     w = highest_frequency(scene, state, iterations)
     h = np.asarray(rod.h)

@@ -23,6 +23,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from .._checks import concrete, is_traced
 from ..energy import applied_forces, dissipative_forces
 from ..lie import cayley, hat, mm, mtv
 from ..newton import NEWTON_SOLUTION, newton_small
@@ -33,6 +34,13 @@ from ..strain_map import STRAIN_GEOMETRY
 from .base import AbstractIntegrator, StepStats
 
 __all__ = ["ExplicitLGVI"]
+
+#: ``Solution.stability_check`` when the check is switched off
+STABILITY_DISABLED = "disabled (check_stability=False)"
+#: ``Solution.stability_check`` when the scene's values are tracers
+STABILITY_SKIPPED_TRACED = (
+    "skipped: the scene is traced (under jax.jit/grad/vmap), so its values are unknown when the "
+    "rollout is built; run jaxbeam.explicit_stability_limit(scene) on concrete values to check dt")
 
 
 def _cayley_residual(f, args):
@@ -96,7 +104,15 @@ class ExplicitLGVI(AbstractIntegrator):
     ``rtol``/``max_iter`` control the per-node Cayley Newton solve (default ``10·eps``);
     ``check_stability`` makes :func:`jaxbeam.simulate` refuse a ``dt`` above the estimated stability
     limit (the error reports the estimate); ``newton_tol`` is the relative residual above which a
-    step counts as unconverged."""
+    step counts as unconverged.
+
+    The stability check runs on the host with concrete values before the rollout is compiled.
+    Under ``jax.jit``/``grad``/``vmap`` of a scene built from traced parameters it cannot run and
+    is skipped; ``Solution.stability_check`` then says so (check the step with
+    :func:`jaxbeam.explicit_stability_limit` on concrete values). Kelvin–Voigt damping lowers the
+    stable step, often by an order of magnitude, because the explicit damping force of the
+    stiffest modes is the binding limit: for damped rods with large steps use
+    :class:`GeneralizedAlpha`."""
 
     dt: float
     rtol: float | None = None
@@ -117,21 +133,44 @@ class ExplicitLGVI(AbstractIntegrator):
     remat_keep: ClassVar[tuple[str, ...]] = (NEWTON_SOLUTION, STRAIN_GEOMETRY)
 
     def check(self, scene, state):
-        if not self.dt > 0:
-            raise ValueError(f"dt must be positive; got {self.dt}")
+        """Validate the settings and, with ``check_stability``, the step against the stability
+        estimate (raises ``ValueError``). Returns the stability report that
+        :func:`jaxbeam.simulate` puts in ``Solution.stability_check``."""
+        dt = concrete(self.dt)
+        if dt is None:
+            raise ValueError("dt must be a concrete number (it sets the number of steps); it is traced here")
+        dt = float(dt)
+        if not dt > 0:
+            raise ValueError(f"dt must be positive; got {dt}")
         if scene.constraint is not None:
             raise ValueError("ExplicitLGVI does not support constraint=Inextensible() (an explicit "
                              "step cannot enforce it); use GeneralizedAlpha or ImplicitMidpoint")
-        if self.check_stability:
-            est = explicit_stability_limit(scene, state)
-            if self.dt > est.dt_max:
-                raise ValueError(
-                    f"dt = {self.dt:.3g} s exceeds the explicit stability estimate "
-                    f"dt_max = {est.dt_max:.3g} s (highest mode ω_max = {est.omega_max:.3g} rad/s; "
-                    f"analytic bound 0.9·min(h/c, 2√(ρI/kGA)) = {est.dt_formula:.3g} s). Reduce dt, "
-                    "or use an implicit integrator (GeneralizedAlpha) for large steps; pass "
-                    "check_stability=False to run anyway."
-                )
+        if not self.check_stability:
+            return STABILITY_DISABLED
+        if is_traced(scene):
+            return STABILITY_SKIPPED_TRACED
+        # the estimate linearises about the state; a traced initial configuration (gradient with
+        # respect to it) is replaced by the rest shape, whose highest mode is practically the same
+        about_rest = is_traced((state.phi, state.R))
+        est = explicit_stability_limit(scene, None if about_rest else state)
+        if dt > est.dt_max:
+            damped = ""
+            if scene.damping is not None and est.omega_max > 0:
+                free = 0.9 * 2.0 / est.omega_max  # the same estimate's undamped limit
+                damped = (
+                    f" Kelvin–Voigt damping (scene.damping) lowers the explicit stable step here by a factor "
+                    f"{free / est.dt_max:.3g} (dt_max = {free:.3g} s without it): a damped rod is best run "
+                    "with GeneralizedAlpha (implicit, unconditionally stable), whose step is set by the "
+                    "motion instead of the stiffest damped mode.")
+            raise ValueError(
+                f"dt = {dt:.3g} s exceeds the explicit stability estimate "
+                f"dt_max = {est.dt_max:.3g} s (highest mode ω_max = {est.omega_max:.3g} rad/s; "
+                f"analytic bound 0.9·min(h/c, 2√(ρI/kGA)) = {est.dt_formula:.3g} s).{damped} Reduce dt, "
+                "or use an implicit integrator (GeneralizedAlpha) for large steps; pass "
+                "check_stability=False to run anyway."
+            )
+        where = ", estimated about the rest shape because state0 is traced" if about_rest else ""
+        return f"passed (dt = {dt:.3g} s ≤ dt_max = {est.dt_max:.3g} s{where})"
 
     def is_compensated(self, dtype) -> bool:
         """Whether a rollout in ``dtype`` runs compensated (``compensated``, or by default: the
