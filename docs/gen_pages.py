@@ -248,7 +248,7 @@ def _fmt(v):
     if v is None:
         return "—"
     if isinstance(v, bool):
-        return "yes" if v else "no"
+        return "true" if v else "false"
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
@@ -353,6 +353,21 @@ def compile_summary(files):
     return out
 
 
+def _script_doc(stem):
+    """``(command, first paragraph of its docstring)`` of ``benchmarks/<stem>.py``, if it exists."""
+    import ast
+
+    script = ROOT / "benchmarks" / f"{stem}.py"
+    if not script.exists():
+        return None, None
+    try:
+        doc = ast.get_docstring(ast.parse(script.read_text(encoding="utf-8"))) or ""
+    except SyntaxError:
+        doc = ""
+    para = " ".join(doc.strip().split("\n\n")[0].split())
+    return f"python benchmarks/{stem}.py", para or None
+
+
 def _title(stem):
     return BENCHMARKS[stem][0] if stem in BENCHMARKS else stem.replace("_", " ").capitalize()
 
@@ -399,6 +414,8 @@ def benchmarks_page(results=RESULTS, image_dir="img/benchmarks"):
     for stem in order:
         path = files[stem]
         title, cmd, what = BENCHMARKS.get(stem, (_title(stem), None, None))
+        if stem not in BENCHMARKS:
+            cmd, what = _script_doc(stem)
         try:
             top, recs = records_of(json.loads(path.read_text()))
         except ValueError as e:
