@@ -35,7 +35,7 @@ def optimise(loss, params, *, iters, log_every=10, floor=1e-26):
     opt = optax.lbfgs(memory_size=10, linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=25))
     vg = optax.value_and_grad_from_state(loss)
 
-    @jb.jit  # jax.jit with jaxbeam's compiler options (README: Compiling your own programs)
+    @jb.jit  # jax.jit with jaxbeam's compiler options (docs/guide/performance.md)
     def step(p, s):
         v, g = vg(p, state=s)
         u, s = opt.update(g, s, p, value=v, grad=g, value_fn=loss)
