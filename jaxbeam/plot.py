@@ -272,12 +272,13 @@ def _animation(ts, phi, R=None, frames=40, field=None, gravity=None, triads=Fals
             inset[0].remove()
         i = idx[k]
         _draw_rod(ax, phi[i], None if (R is None or not triads) else R[i], frame_every=every, lw=2.2)
-        ax.plot(phi[idx[: k + 1], -1, 0], phi[idx[: k + 1], -1, 1], phi[idx[: k + 1], -1, 2], ":", color="gray")
-        ax.plot(*phi[0].T, "--", color="0.6", lw=1, zorder=0)  # the initial shape, for reference
+        ax.plot(phi[idx[: k + 1], -1, 0], phi[idx[: k + 1], -1, 1], phi[idx[: k + 1], -1, 2], ":", color="gray",
+                label="tip path")
+        ax.plot(*phi[0].T, "--", color="0.6", lw=1, zorder=0, label=f"shape at t = {ts[0]:.3g} s")
         _equal_3d(ax, pts)
         handles, inset[0] = _compass(fig, ax, _field_at(field, i), gravity, rect=(0.74, 0.05, 0.26, 0.32))
         _arrow_legend(ax, handles)
-        ax.set_title(f"t = {ts[i]:.4g} s    (rod length {1e3 * length:.3g} mm; dashed: t = {ts[0]:.3g} s)", fontsize=10)
+        ax.set_title(f"t = {ts[i]:.4g} s    (rod length {1e3 * length:.3g} mm)", fontsize=10)
         return ()
 
     return fig, ax, idx, draw
