@@ -225,3 +225,90 @@ def test_no_contact_compiles_the_same_step():
     assert n_eqns(jb.Scene(rod, gravity=g, contact=None)) == bare
     floor = Contact((HalfSpace((0.0, 0.0, -0.01)),), R_ROD, 1.0, 1e-5)
     assert n_eqns(jb.Scene(rod, gravity=g, contact=floor)) > bare
+
+
+# --------------------------------------------------------------------------- feeding
+def test_feeding_through_a_tube_insertion_force():
+    """A rod lying on the lower wall of a straight horizontal tube is pushed in by its clamped end
+    (``Clamped(motion=...)``: a feeder advancing at 1 cm/s after a smooth 10 ms start) and then
+    pulled back: once the rod slides steadily, the feeder force (the clamp's reaction,
+    :func:`feeder_reaction`) is the wall's axial friction on the whole rod, ±μ_a q L. Kelvin–Voigt
+    damping removes the axial waves of the start."""
+    N, L, Rw, mu, V, T1 = 6, 0.05, 2e-3, 0.1, 0.01, 0.03
+    rod = rod_of(N, L)
+    q = float(rod.rhoA[0]) * 9.81
+    c = Contact.for_rod(rod, (Tube((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), Rw),), R_ROD, friction=Friction(mu, mu, 1e-4))
+    z0 = -(Rw - R_ROD) - float(c.penetration(q))  # resting on the wall
+
+    def feed(t):
+        ramp = lambda s: jnp.where(s < 0.01, (s / 0.01) ** 2 * 0.005, s - 0.005)
+        x = V * jnp.where(t < T1, ramp(t), ramp(T1) - ramp(t - T1))
+        return jnp.array([0.0, 0.0, z0]) + x * jnp.array([1.0, 0.0, 0.0]), jnp.eye(3)
+
+    scene = jb.Scene(rod, left=jb.Clamped(motion=feed), gravity=jnp.array([0.0, 0.0, -9.81]), contact=c,
+                     damping=jb.KelvinVoigt.from_ratio(rod, 1e-3))
+    x0 = scene.initial_state(phi=rod.rest_phi.at[:, 2].set(z0))
+    ts = [0.02, 0.025, 0.05, 0.055, 0.06]
+    sol = jb.simulate(scene, jb.GeneralizedAlpha(dt=1e-3), x0, t1=2 * T1, ts=ts)
+    F = np.array([float(feeder_reaction(scene, jax.tree.map(lambda a: a[i], sol.states), t)[0][0])
+                  for i, t in enumerate(ts)])
+    assert np.allclose(F / (mu * q * L), [1, 1, -1, -1, -1], atol=1e-2), F / (mu * q * L)
+
+
+# --------------------------------------------------------------------------- derivatives
+def _central(f, x, h):
+    return (f(x + h) - f(x - h)) / (2 * h)
+
+
+def test_contact_equilibrium_gradient():
+    """A magnetised cantilever clamped on the axis of a tube sags onto the wall under gravity
+    while an upward field lifts its tip: the derivatives of the tip height with respect to the
+    wall radius and the field (implicit function theorem through solve_static) agree with
+    central differences."""
+    N, L = 8, 0.05
+
+    def tip_z(p):
+        Rw, bz = p
+        rod = jb.Rod.straight(L, N, jb.CircularSection(R_ROD), jb.Material(E=5e6, nu=0.5, rho=2000.0), mu=2e-3)
+        c = Contact((Tube(jnp.zeros(3), jnp.array([1.0, 0.0, 0.0]), Rw),), R_ROD, 200.0, 1e-5)
+        field = jb.UniformField(jnp.stack([0.0 * bz, 0.0 * bz, bz]))
+        scene = jb.Scene(rod, gravity=jnp.array([0.0, 0.0, -9.81]), field=field, contact=c)
+        res = jb.solve_static(scene)
+        return res.state.phi[-1, 2]
+
+    p0 = jnp.array([2e-3, 2e-3])
+    f = jax.jit(tip_z)
+    assert f(p0) < -(2e-3 - R_ROD) + 1e-4  # the tip lies on the lower wall
+    g = jax.jit(jax.grad(tip_z))(p0)
+    fd = [_central(lambda x: f(p0.at[i].set(x)), p0[i], 1e-3 * p0[i]) for i in range(2)]
+    assert np.allclose(g, fd, rtol=1e-4), (g, fd)
+    assert abs(float(g[0])) > 0.1  # the wall radius moves the tip
+
+
+def test_contact_rollout_gradient():
+    """The distance a rod slides down the incline in 4 ms, differentiated through the explicit
+    rollout with respect to the axial friction coefficient and the contact stiffness, against
+    central differences; the friction derivative also against the analytic −½ g cos α t²."""
+    T, dt = 4e-3, 2e-5
+
+    def slide(p):
+        mu, k = p
+        rod = rod_of(4)
+        alpha = ALPHA_SLIDE
+        g = 9.81 * jnp.array([np.sin(alpha), 0.0, -np.cos(alpha)])
+        c = Contact((HalfSpace(),), R_ROD, k, 1e-5, friction=Friction(mu, 0.6, 1e-4))
+        scene = jb.Scene(rod, left=jb.Free(), gravity=g, contact=c)
+        pen = c.penetration(rod.rhoA[0] * 9.81 * np.cos(alpha))
+        x0 = jb.RodState(rod.rest_phi.at[:, 2].set(R_ROD - pen), rod.rest_R, jnp.zeros((5, 3)), jnp.zeros((5, 3)))
+        sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt, check_stability=False), x0, t1=T)
+        return jnp.mean(sol.states.phi[-1, :, 0])
+
+    p0 = jnp.array([MU, 6000.0])
+    f = jax.jit(slide)
+    g = jax.jit(jax.grad(slide))(p0)
+    fd = [_central(lambda x: f(p0.at[i].set(x)), p0[i], 1e-3 * p0[i]) for i in range(2)]
+    assert np.allclose(g[0], fd[0], rtol=1e-5), (g, fd)
+    assert abs(g[1] - fd[1]) < 1e-4 * abs(g[0]) * MU / 6000.0 + 1e-3 * abs(fd[1]), (g, fd)
+    # Coulomb's −½ g cos α T² up to the start, which stays below the stick velocity (where the
+    # friction is weaker than μN) for v_s/a ≈ 47 µs of the 4 ms: 3.7 % measured
+    assert abs(g[0] + 0.5 * 9.81 * np.cos(ALPHA_SLIDE) * T**2) < 5e-2 * abs(g[0])
