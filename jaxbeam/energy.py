@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from .contact import contact_energy, contact_forces, friction_forces
+from .fluid import buoyancy_energy, buoyancy_forces, fluid_drag_forces
 from .lie import log_so3, mtm, mtv, mv, vee
 from .rod import Rod, element_strains
 from .strain_map import strain_geometry, strain_pullback, strain_pullback_tangent
@@ -75,6 +76,8 @@ def potential_energy(scene, phi, R, t):
         V = V + magnetic_energy(scene.rod, scene.field, phi, R, t)
     if getattr(scene, "contact", None) is not None:
         V = V + contact_energy(scene.contact, scene.rod, phi, t)
+    if getattr(scene, "fluid", None) is not None and scene.gravity is not None:
+        V = V + buoyancy_energy(scene.fluid, scene.rod, scene.gravity, phi)
     return V
 
 
@@ -271,6 +274,8 @@ def applied_forces(scene, phi, R, t):
         f, tau = f + fm, tau + tm
     if getattr(scene, "contact", None) is not None:
         f = f + contact_forces(scene.contact, scene.rod, phi, t)
+    if getattr(scene, "fluid", None) is not None and scene.gravity is not None:
+        f = f + buoyancy_forces(scene.fluid, scene.rod, scene.gravity, phi)
     fl, tl = load_forces(scene, phi, R, t)
     return f + fl, tau + tl
 
@@ -297,7 +302,8 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None, t
     Rayleigh potential (3.3) at the step's mean rates (the rotational drag torque is
     ``−c_rot w log(R_prevᵀR)/Δt`` exactly, since ``dexp_r_inv(θ)ᵀθ = θ``). Returns zeros when the
     scene has neither. Contact friction (:func:`jaxbeam.contact.friction_forces`) uses the same
-    velocities, with the normal force of ``(φ, R)``, and the obstacles at time ``t``."""
+    velocities, with the normal force of ``(φ, R)``, and the obstacles at time ``t``; so does
+    the fluid's drag (:func:`jaxbeam.fluid.fluid_drag_forces`, flow at ``t``)."""
     f, tau = jnp.zeros_like(phi), jnp.zeros_like(phi)
     rod = scene.rod
     if scene.damping is not None:
@@ -318,6 +324,8 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None, t
         omega = jax.vmap(log_so3)(mtm(R_prev, R)) / dt
         ff, tf = friction_forces(contact, rod, phi, R, v, omega, t)
         f, tau = f + ff, tau + tf
+    if getattr(scene, "fluid", None) is not None:
+        f = f + fluid_drag_forces(scene.fluid, rod, phi, (phi - phi_prev) / dt, t)
     return f, tau
 
 

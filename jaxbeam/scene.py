@@ -1,7 +1,8 @@
 """A scene: a rod with its boundary conditions, fields, loads and damping; the rod's state.
 
-A scene holds only what it uses: ``gravity``, ``field``, ``damping``, ``drag`` and ``contact``
-(obstacles, :class:`jaxbeam.contact.Contact`) are ``None`` when absent and ``loads`` is empty,
+A scene holds only what it uses: ``gravity``, ``field``, ``damping``, ``drag``, ``contact``
+(obstacles, :class:`jaxbeam.contact.Contact`) and ``fluid`` (:class:`jaxbeam.fluid.Fluid`) are
+``None`` when absent and ``loads`` is empty,
 and each absent term is left out of the compiled step (the
 branches are taken in Python at trace time).
 """
@@ -17,6 +18,7 @@ from ._checks import check_finite, check_nonnegative, check_rotations
 from .constraints import Inextensible
 from .boundary import AbstractBoundary, AbstractLoad, Clamped, Free
 from .contact import Contact, check_penetration
+from .fluid import Fluid
 from .fields import AbstractField
 from .rod import Rod
 
@@ -96,6 +98,7 @@ class Scene(eqx.Module):
     drag: Drag | None = None
     constraint: Inextensible | None = None
     contact: Contact | None = None
+    fluid: Fluid | None = None
 
     def __check_init__(self):
         if not isinstance(self.rod, Rod):
@@ -123,6 +126,12 @@ class Scene(eqx.Module):
             r = np.shape(self.contact.radius)
             if r not in ((), (self.rod.n_elements,)):
                 raise ValueError(f"contact.radius must be a scalar or one per element ({self.rod.n_elements},); got shape {r}")
+        if self.fluid is not None:
+            if not isinstance(self.fluid, Fluid):
+                raise ValueError(f"fluid must be None or a jaxbeam.Fluid; got {type(self.fluid).__name__}")
+            r = np.shape(self.fluid.radius)
+            if r not in ((), (self.rod.n_elements,)):
+                raise ValueError(f"fluid.radius must be a scalar or one per element ({self.rod.n_elements},); got shape {r}")
 
     # ------------------------------------------------------------------ helpers
     @property

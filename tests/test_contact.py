@@ -312,3 +312,28 @@ def test_contact_rollout_gradient():
     # Coulomb's −½ g cos α T² up to the start, which stays below the stick velocity (where the
     # friction is weaker than μN) for v_s/a ≈ 47 µs of the 4 ms: 3.7 % measured
     assert abs(g[0] + 0.5 * 9.81 * np.cos(ALPHA_SLIDE) * T**2) < 5e-2 * abs(g[0])
+
+
+# --------------------------------------------------------------------------- fluid
+def test_terminal_velocity_broadside_and_end_on():
+    """A free rod sinking in a viscous fluid (ρ_f = 1260 kg/m³, μ = 1 Pa·s: glycerol) reaches the
+    terminal velocity where weight less buoyancy, (ρ − ρ_f) A g per length, balances the drag:
+    broadside w/c_n, end-on w/c_t, with the slender-body coefficients (ratio c_n/c_t = 1.547
+    here); velocities from displacements after more than 10 relaxation times ρA/c."""
+    from jaxbeam.fluid import Fluid, slender_body_coefficients
+
+    rho_f, mu_f, T, dt = 1260.0, 1.0, 0.04, 2e-5
+    g = jnp.array([0.0, 0.0, -9.81])
+    out = {}
+    for name, direction in (("broadside", (1.0, 0.0, 0.0)), ("end-on", (0.0, 0.0, 1.0))):
+        rod = jb.Rod.straight(0.05, 4, jb.CircularSection(R_ROD), jb.Material(E=5e6, nu=0.5, rho=2000.0),
+                              direction=direction)
+        scene = jb.Scene(rod, left=jb.Free(), gravity=g, fluid=Fluid(R_ROD, rho_f, mu_f))
+        sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), t1=T, ts=[T - 0.004, T])
+        z = np.asarray(sol.states.phi[:, :, 2].mean(1))
+        out[name] = -(z[1] - z[0]) / 0.004
+    ct, cn = (float(c) for c in slender_body_coefficients(mu_f, 0.05, R_ROD))
+    w = (2000.0 - rho_f) * np.pi * R_ROD**2 * 9.81
+    assert abs(out["broadside"] - w / cn) < 1e-4 * w / cn
+    assert abs(out["end-on"] - w / ct) < 1e-4 * w / ct
+    assert np.isclose(cn / ct, 1.5467, atol=1e-4)

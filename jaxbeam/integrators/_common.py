@@ -62,8 +62,8 @@ def drag_force(scene, v, omega):
 
 
 def rayleigh_forces(scene, phi, R, v, omega, t=0.0):
-    """Dissipative forces of the Rayleigh potential (Kelvin–Voigt + drag, and contact friction
-    with the obstacles at time ``t``) at the state ``(φ, R, v, ω)``, evaluated from the
+    """Dissipative forces of the Rayleigh potential (Kelvin–Voigt + drag, contact friction with
+    the obstacles at time ``t``, fluid drag) at the state ``(φ, R, v, ω)``, evaluated from the
     instantaneous velocities."""
     f = jnp.zeros_like(phi)
     tau = jnp.zeros_like(phi)
@@ -80,6 +80,10 @@ def rayleigh_forces(scene, phi, R, v, omega, t=0.0):
 
         ff, tf = friction_forces(contact, scene.rod, phi, R, v, omega, t)
         f, tau = f + ff, tau + tf
+    if getattr(scene, "fluid", None) is not None:  # drag relative to the flow at t
+        from ..fluid import fluid_drag_forces
+
+        f = f + fluid_drag_forces(scene.fluid, scene.rod, phi, v, t)
     return f, tau
 
 

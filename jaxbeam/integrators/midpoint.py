@@ -70,7 +70,8 @@ def _D(scene, phi0, R0, phi1, R1, t_mid, h, which):
 def _nonconservative(scene, phi0, R0, phi1, R1, t_mid, h):
     """Loads + damping at the midpoint as (f⁻, f⁺), each (N+1, 6) (or None if there are none)."""
     friction = getattr(scene, "contact", None) is not None and scene.contact.friction is not None
-    if not scene.loads and scene.damping is None and scene.drag is None and not friction:
+    fluid = getattr(scene, "fluid", None) is not None
+    if not scene.loads and scene.damping is None and scene.drag is None and not friction and not fluid:
         return None
     rod = scene.rod
     dth, phim, Rm = _mid(phi0, R0, phi1, R1)
@@ -88,6 +89,10 @@ def _nonconservative(scene, phi0, R0, phi1, R1, t_mid, h):
 
         ff, tf = friction_forces(scene.contact, rod, phim, Rm, (phi1 - phi0) / h, dth / h, t_mid)
         f, tau = f + ff, tau + tf
+    if fluid:
+        from ..fluid import fluid_drag_forces
+
+        f = f + fluid_drag_forces(scene.fluid, rod, phim, (phi1 - phi0) / h, t_mid)
     Em = C._vexp(0.5 * dth)  # body frame at R_mid → body frame at R_k
     tau0 = mv(Em, tau)
     tau1 = mtv(Em, tau)
