@@ -14,15 +14,17 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
 #: example -> (arguments for a small run, files it must write under ``--out``). Sizes: N = 6
-#: elements, two optimiser iterations (the compiled loss-and-gradient is what is checked).
+#: elements, two optimiser iterations (the compiled loss-and-gradient is what is checked); the
+#: explicit step stays below the rotary-shear bound, which does not grow on coarse meshes.
 SMALL = {
-    "cantilever_p1_p2": (["--n", "6", "--dt", "5e-5"], ["p1_p2_shapes.png", "p1_p2_energy.png"]),
+    "cantilever_p1_p2": (["--n", "6", "--dt", "2e-5"], ["p1_p2_shapes.png", "p1_p2_energy.png"]),
     "design_steering": (["--n", "6", "--iters", "2"], ["design_steering.png", "design_steering.json"]),
     "design_magnet_path": (["--n", "6", "--iters", "2"], ["design_magnet_path.png", "design_magnet_path.json"]),
     "design_stiffness": (["--n", "6", "--iters", "2"], ["design_stiffness.png", "design_stiffness.json"]),
     "design_magnetisation": (["--n", "6", "--iters", "2"], ["design_magnetisation.png", "design_magnetisation.json"]),
     "identify_material": (["--n", "6", "--iters", "2"], ["identify_material.png", "identify_material.json"]),
-    "inverse_statics": (["--n", "6", "--iters", "2"], ["inverse_statics.png", "inverse_statics.json"]),
+    "inverse_statics": (["--n", "6", "--iters", "2"], ["inverse_statics.png", "inverse_statics_field.json",
+                                                       "inverse_statics_path.json", "inverse_statics_stiffness.json"]),
     "multistart_search": (["--n", "6", "--iters", "2", "--grid", "2"], ["multistart_search.png", "multistart_search.json"]),
     "quickstart": ([], []),  # the README's example as it stands (N = 20); writes quickstart.png into its folder
 }
