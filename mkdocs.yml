@@ -3,6 +3,7 @@ site_description: Differentiable geometrically exact 3D beams (Cosserat rods) in
 docs_dir: docs
 exclude_docs: |
   gen_pages.py
+  _ext/
 
 theme:
   name: material
@@ -63,6 +64,8 @@ plugins:
         python:
           paths: [.]
           options:
+            extensions:
+              - docs/_ext/rst_roles.py
             docstring_style: google
             docstring_options:
               warn_unknown_params: false
