@@ -4,7 +4,9 @@ The Jacobian of a discretised rod residual couples node ``i`` only to nodes
 ``i - 1``, ``i`` and ``i + 1``.  This module stores such matrices in compact
 block form, solves them in O(n b^3) with a block LU (block Thomas algorithm,
 partial pivoting *inside* each block, no pivoting *across* blocks), and
-assembles them from a residual function with ``3 b`` colored JVPs.
+assembles them from a residual function with ``3 b`` colored JVPs. The same factorisation
+optionally counts the negative eigenvalues of a symmetric matrix (its inertia, from the
+Schur complements: :func:`block_inertia`), which is how static solvers track stability.
 
 Everything is jittable and vmappable; the solve is differentiable in forward
 and reverse mode with respect to both the matrix blocks and the right-hand side
@@ -26,6 +28,7 @@ __all__ = [
     "BlockTridiagonal",
     "block_tridiagonal_solve",
     "assemble_block_tridiagonal",
+    "block_inertia",
 ]
 
 _HI = lax.Precision.HIGHEST  # avoid TF32/bf16 passes for float32 on accelerators
@@ -158,32 +161,91 @@ class _BlockLU(eqx.Module):
     c: jax.Array  # (n, b, b), zero at the end
 
 
-def _factor(A: BlockTridiagonal, rtol) -> tuple[_BlockLU, jax.Array]:
-    """Block LU factorisation by a forward scan; returns ``(factors, ok)``.
+def _negative_pivots(S: jax.Array) -> jax.Array:
+    """Number of negative eigenvalues of a small symmetric matrix ``S`` (b, b): the negative
+    pivots of its LDLᵀ elimination (Sylvester's law of inertia) with symmetric diagonal pivoting
+    (the largest remaining ``|d|`` first; a symmetric permutation keeps the inertia). Unrolled
+    over ``b`` (no LAPACK call: cheap inside a scan and under ``vmap``); a pivot that cancels to
+    below ``tiny`` is taken as ``+tiny``, which is the inertia of a nearby matrix."""
+    b = S.shape[-1]
+    tiny = jnp.finfo(S.dtype).tiny
+    count = jnp.zeros((), jnp.int32)
+    A = S
+    for k in range(b):
+        if k < b - 1:
+            p = k + jnp.argmax(jnp.abs(jnp.diagonal(A)[k:]))
+            perm = jnp.arange(b).at[k].set(p).at[p].set(k)
+            A = A[perm][:, perm]
+        d = A[k, k]
+        count = count + (d < 0)
+        if k < b - 1:
+            dk = jnp.where(jnp.abs(d) > tiny, d, tiny)
+            A = A.at[k + 1:, k + 1:].add(-jnp.outer(A[k + 1:, k], A[k, k + 1:]) / dk)
+    return count
+
+
+def _factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscale=None):
+    """Block LU factorisation by a forward scan; returns ``(factors, ok)``, or with ``index``
+    ``(factors, ok, idx)``.
 
     ``ok`` is False if some pivot of some Schur complement ``S_i = D_i - L_i C_{i-1}``
     satisfies ``|u_jj| <= rtol * scale_i`` with
     ``scale_i = max(max|S_i|, max|D_i|, max|L_i C_{i-1}|)`` (the terms are
     included so that a Schur complement that cancels to round-off is caught).
+
+    ``index`` (static):
+
+    * ``"inertia"``: ``A·diag(colscale)`` is symmetric (``colscale`` (b,) or (n, b), positive;
+      default ones). Block elimination is then a congruence, so by Haynsworth's inertia
+      additivity the number of negative eigenvalues of ``A·diag(colscale)`` (equal to that of
+      ``A`` when ``colscale`` is one) is the sum over the symmetric Schur complements
+      ``S_i·diag(colscale_i)`` of their negative eigenvalues: ``idx`` is that count (int32).
+      It counts an eigenvalue pair crossing zero together, which a determinant sign misses.
+    * ``"det_sign"``: ``idx`` is the sign of ``det A`` (±1, from the LU pivots and row swaps), for
+      a matrix without symmetry.
     """
-    b, dtype = A.block_size, A.dtype
+    if index not in (None, "inertia", "det_sign"):
+        raise ValueError(f"index must be None, 'inertia' or 'det_sign'; got {index!r}")
+    n, b, dtype = A.n_blocks, A.block_size, A.dtype
     zero = jnp.zeros((1, b, b), dtype)
     lower = jnp.concatenate([zero, A.lower.astype(dtype)])
     upper = jnp.concatenate([A.upper.astype(dtype), zero])
+    cs = jnp.broadcast_to(jnp.ones((b,), dtype) if colscale is None else jnp.asarray(colscale, dtype), (n, b))
 
     def step(c_prev, blocks):
-        l, d, u = blocks
+        l, d, u, dc = blocks
         lc = _mm(l, c_prev)
         s = d - lc
         lu, piv = lu_factor(s)
         c = lu_solve((lu, piv), u)
         scale = jnp.maximum(jnp.max(jnp.abs(s)), jnp.maximum(jnp.max(jnp.abs(d)), jnp.max(jnp.abs(lc))))
         ok = jnp.all(jnp.abs(jnp.diagonal(lu)) > rtol * scale)
-        return c, (lu, piv, c, ok)
+        if index == "inertia":
+            sd = s * dc[None, :]
+            idx = _negative_pivots(0.5 * (sd + _mT(sd)))
+        elif index == "det_sign":
+            idx = jnp.sum(jnp.diagonal(lu) < 0) + jnp.sum(piv != jnp.arange(b))
+        else:
+            idx = jnp.zeros((), jnp.int32)
+        return c, (lu, piv, c, ok, idx)
 
-    _, (lus, pivs, cs, oks) = lax.scan(step, jnp.zeros((b, b), dtype), (lower, A.diag.astype(dtype), upper))
-    cs = cs.at[-1].set(0)  # U_{n-1} = 0 by definition; avoids 0 * inf if S_{n-1} is singular
-    return _BlockLU(lower, lus, pivs, cs), jnp.all(oks)
+    _, (lus, pivs, cs_, oks, idx) = lax.scan(step, jnp.zeros((b, b), dtype), (lower, A.diag.astype(dtype), upper, cs))
+    cs_ = cs_.at[-1].set(0)  # U_{n-1} = 0 by definition; avoids 0 * inf if S_{n-1} is singular
+    f = _BlockLU(lower, lus, pivs, cs_)
+    if index is None:
+        return f, jnp.all(oks)
+    total = jnp.sum(idx)
+    idx = total if index == "inertia" else jnp.where(total % 2 == 0, 1, -1)
+    return f, jnp.all(oks), idx.astype(jnp.int32)
+
+
+def block_inertia(A: BlockTridiagonal, *, colscale=None) -> jax.Array:
+    """Number of negative eigenvalues of the symmetric ``A·diag(colscale)`` (``colscale`` (b,) or
+    (n, b) positive, default ones: of ``A`` itself) from one O(n b³) block factorisation
+    (Sylvester's law of inertia over the Schur complements; see :func:`_factor`). The Schur
+    complements must be nonsingular (true unless an eigenvalue of a leading block section is
+    zero); symmetry is assumed, not checked (the Schur complements are symmetrised)."""
+    return _factor(lax.stop_gradient(A), 0.0, index="inertia", colscale=colscale)[2]
 
 
 def _as_matrix_rhs(r: jax.Array) -> tuple[jax.Array, bool]:

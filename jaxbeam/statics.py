@@ -65,21 +65,28 @@ see in-plane perturbations only.
 reached parameter (:func:`_implicit`, using the loop's last Jacobian), never through the
 iterations. A dead end moment's body torque ``R_Nᵀ M`` is exact for any rotation; continuation
 carries the configuration through turns beyond π so the unwrapped rotation Σ log λ_j is the one
-reached. Stability and modes use a dense eigendecomposition of the tangent stiffness on the free
-dofs (fine for N ≲ 200).
+reached.
+
+**Stability.** The index comes free with each factorisation (above). The ``stability`` value, the
+smallest eigenvalue of the tangent stiffness, and the critical mode are computed in O(N) by
+shift-invert subspace iteration with the block LU (:func:`_stability_iterative`; the shift is
+placed below the most negative eigenvalue by the inertia of shifted factorisations), or on request
+by a dense eigendecomposition (``stability="dense"``). :func:`natural_modes` uses a dense ``eigh``
+(fine for N ≲ 200).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .blocktri import BlockTridiagonal, _BlockLU, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
+from .blocktri import BlockTridiagonal, _factor, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
 from .boundary import AbstractLoad, DistributedForce, EndForce
 from ._checks import concrete
 from .energy import applied_forces, internal_forces
@@ -111,7 +118,8 @@ class StaticResult(eqx.Module):
     Newton corrections and predictor relaxations), ``steps`` (accepted continuation steps),
     ``residual`` (final scaled max-norm), ``load_factor`` reached (1 = the full scene),
     ``stability``: the smallest eigenvalue of the symmetric part of the tangent stiffness on the
-    free dofs (the smallest real part of its eigenvalues for follower loads and 3D end moments),
+    free dofs (for follower loads and end moments, which have no potential: the smallest real part
+    of its eigenvalues nearest zero, or of all of them with ``stability="dense"``),
     made dimensionless by ``ℓ³/EI`` (positions) and ``ℓ/EI`` (rotations) and taken per unit length
     (relative to the nodal Voronoi weights ``h_j/ℓ``, so it converges with N instead of scaling
     like 1/N: the minimum over modes of the elastic-plus-load energy over ∫(|dφ/ℓ|² + |dθ|²));
@@ -397,57 +405,6 @@ def _positions_only(J, npos=3):
                             upper=jnp.where(keep, J.upper, 0.0))
 
 
-def _negative_pivots(A):
-    """Number of negative eigenvalues of a small symmetric matrix: the negative pivots of its
-    unpivoted LDLᵀ elimination (Sylvester's law of inertia; unrolled, no LAPACK call)."""
-    b = A.shape[-1]
-    tiny = jnp.finfo(A.dtype).tiny
-    count = jnp.zeros((), jnp.int32)
-    for k in range(b):
-        d = A[k, k]
-        count = count + (d < 0)
-        if k < b - 1:
-            dk = jnp.where(jnp.abs(d) > tiny, d, tiny)
-            A = A.at[k + 1:, k + 1:].add(-jnp.outer(A[k + 1:, k], A[k, k + 1:]) / dk)
-    return count
-
-
-def _factor_index(M, colscale, symmetric):
-    """Block LU of ``M`` (the factors of :func:`~jaxbeam.blocktri._factor`, usable by its
-    ``_substitute``) and an index that changes when an eigenvalue crosses zero.
-
-    ``symmetric``: ``M·diag(colscale)`` is symmetric (a conservative problem); block elimination is
-    then a congruence, so by Haynsworth's inertia additivity its number of negative eigenvalues is
-    the sum over the Schur complements ``S_i·D_i`` — the index is that count (it also sees two
-    eigenvalues crossing together, as the in- and out-of-plane modes of a round rod do).
-    Otherwise the index is the sign of ``det M`` (±1)."""
-    b, dtype = M.block_size, M.dtype
-    zero = jnp.zeros((1, b, b), dtype)
-    lower = jnp.concatenate([zero, M.lower])
-    upper = jnp.concatenate([M.upper, zero])
-    cs = jnp.broadcast_to(colscale, (M.n_blocks, b))
-
-    def step(c_prev, blocks):
-        l, d, u, dc = blocks
-        s = d - jnp.matmul(l, c_prev, precision=jax.lax.Precision.HIGHEST)
-        lu, piv = jax.scipy.linalg.lu_factor(s)
-        c = jax.scipy.linalg.lu_solve((lu, piv), u)
-        ok = jnp.all(jnp.abs(jnp.diagonal(lu)) > 0)
-        if symmetric:
-            sd = s * dc[None, :]
-            idx = _negative_pivots(0.5 * (sd + sd.T))
-        else:
-            dg = jnp.diagonal(lu)
-            idx = jnp.sum(dg < 0) + jnp.sum(piv != jnp.arange(b))
-        return c, (lu, piv, c, ok, idx)
-
-    _, (lus, pivs, cs_, oks, idx) = jax.lax.scan(step, jnp.zeros((b, b), dtype), (lower, M.diag, upper, cs))
-    cs_ = cs_.at[-1].set(0)
-    f = _BlockLU(lower, lus, pivs, cs_)
-    index = jnp.sum(idx) if symmetric else jnp.where(jnp.sum(idx) % 2 == 0, 1, -1)
-    return f, jnp.all(oks), index.astype(jnp.int32)
-
-
 # --------------------------------------------------------------------------- continuation
 class _Opts(eqx.Module):
     """Numerical options and mode flags, all traced: changing them does not recompile."""
@@ -573,7 +530,7 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
         base, lam = c["base"], c["lam"]
         r, J, rl = _jacobian(lambda d, l: residual(d, base, (pA, pB, l)), d0, lam)
         M = _where(c["relax"], _positions_only(J, layout.npos), J)
-        f, lin_ok, index = _factor_index(M, colscale, symmetric)
+        f, lin_ok, index = _factor(M, 0.0, index="inertia" if symmetric else "det_sign", colscale=colscale)
         sol = _substitute(f, jnp.stack([jnp.where(c["relax"], -r * posmask, -r), -rl], -1))
         a_, b_ = sol[..., 0], sol[..., 1]
         finite = jnp.all(jnp.isfinite(sol)) & jnp.all(jnp.isfinite(r)) & lin_ok
@@ -742,32 +699,149 @@ def _smallest_mode(Ks, conservative):
     return jax.pure_callback(cb, shape, Ks, vmap_method="sequential")
 
 
-def _stability_from_jacobian(scene, J, layout=_LAYOUTS["3d"]):
-    """``(stability, critical mode (N+1, b) in z units, unit max-norm)`` from the scaled residual's
-    Jacobian ``J`` at an equilibrium: the dimensionless stiffness ``∂r/∂z`` on the free dofs, per
-    unit length (``W^-½ K W^-½`` with ``W`` the nodal Voronoi weights over ℓ), so that its smallest
-    eigenvalue approximates that of the continuum operator and does not scale with N."""
+def _stiffness_scales(scene, J, layout):
+    """Per-dof factors ``(free, colscale, sw)`` (each (N+1, b)) of the per-unit-length
+    dimensionless stiffness ``Ks = W^-½ J C W^-½`` on the free dofs: ``C`` the columns to z units
+    (ℓ for positions, 1 for rotations), ``W`` the nodal Voronoi weights over ℓ, ``sw = √w``."""
     n1, nb, npos = J.n_blocks, layout.b, layout.npos
     L, _ = _scales(scene.rod)
-    free = layout.free(scene).reshape(-1)
-    col = jnp.tile(jnp.concatenate([jnp.full((npos,), L), jnp.ones((nb - npos,), J.dtype)]), n1)
-    w = jnp.repeat(jax.lax.stop_gradient(scene.rod.node_weights()) / L, nb)[free]
-    Ks = (J.to_dense() * col[None, :])[np.ix_(free, free)] / jnp.sqrt(w[:, None] * w[None, :])
+    free = jnp.asarray(layout.free(scene), J.dtype)
+    col = jnp.broadcast_to(jnp.concatenate([jnp.full((npos,), L, J.dtype), jnp.ones((nb - npos,), J.dtype)]),
+                           (n1, nb))
+    sw = jnp.broadcast_to(jnp.sqrt(jax.lax.stop_gradient(scene.rod.node_weights()) / L)[:, None], (n1, nb))
+    return free, col, sw
+
+
+def _stability_dense(scene, J, layout=_LAYOUTS["3d"]):
+    """:func:`_stability_from_jacobian` by a dense eigendecomposition of ``Ks`` (O(N³); for
+    non-conservative loads a host ``numpy.linalg.eig``): every eigenvalue is seen."""
+    n1, nb = J.n_blocks, layout.b
+    free_m = layout.free(scene).reshape(-1)
+    _, col, sw = _stiffness_scales(scene, J, layout)
+    col, w = col.reshape(-1), (sw * sw).reshape(-1)[free_m]
+    Ks = (J.to_dense() * col[None, :])[np.ix_(free_m, free_m)] / jnp.sqrt(w[:, None] * w[None, :])
     lam, v = _smallest_mode(Ks, _conservative(scene))
-    full = jnp.zeros((nb * n1,), J.dtype).at[np.nonzero(free)[0]].set(v / jnp.sqrt(w))
+    full = jnp.zeros((nb * n1,), J.dtype).at[np.nonzero(free_m)[0]].set(v / jnp.sqrt(w))
     i = jnp.argmax(jnp.abs(full))
-    full = full / full[i]  # unit max-norm, largest component positive
-    return lam, full.reshape(n1, nb)
+    return lam, (full / full[i]).reshape(n1, nb)
+
+
+_RITZ = 6  # subspace size of the iterative stability analysis (a round rod's bending pair, torsion, three more)
+_RITZ_ITERS = 10  # shift-invert subspace iterations
+
+
+def _ritz_eig_host(H):
+    """Smallest-real-part eigenvalue of each (…, p, p) real ``H`` and the real part of its unit
+    eigenvector (host numpy: ``eig`` of a non-symmetric matrix has no device kernel everywhere)."""
+    w, V = np.linalg.eig(H)
+    i = np.argmin(w.real, axis=-1)
+    lam = np.take_along_axis(w.real, i[..., None], -1)[..., 0]
+    v = np.take_along_axis(V, i[..., None, None], -1)[..., 0].real
+    v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
+    return lam.astype(H.dtype), v.astype(H.dtype)
+
+
+def _lowest_mode(S, shift_w, mask, conservative, offset=0):
+    """Smallest eigenvalue (smallest real part for a non-symmetric ``S``) of the block-tridiagonal
+    operator ``S`` on the dofs ``mask`` (N+1, b) and its eigenvector (unit 2-norm, zero off
+    ``mask``), in O(N), by shift-invert subspace iteration (``_RITZ`` vectors, ``_RITZ_ITERS``
+    iterations, Rayleigh–Ritz).
+
+    Symmetric ``S`` (``conservative``): the number of eigenvalues below ``σ`` is the inertia of
+    ``S − σ·diag(shift_w)`` less ``offset`` (the negative-pivot count of its block factorisation;
+    ``offset`` is the number of constraint rows of a saddle-point ``S``, whose eigenproblem is
+    then the one reduced to the constraints' null space, and the dofs off ``mask`` are decoupled
+    with positive diagonal). The shift is 0 when no eigenvalue is negative, so the eigenvalues
+    nearest zero are the smallest; otherwise it is placed below the most negative eigenvalue (a
+    geometric search ``σ = −4^j`` until no eigenvalue lies below it, then four bisections), so the
+    subspace converges to the most negative modes. Non-symmetric: shift 0, the Ritz values nearest
+    zero, their smallest real part. Each iteration is one block substitution with ``_RITZ``
+    right-hand sides; each inertia count one O(N b³) factorisation. The loops are while loops,
+    so under ``vmap`` the search runs only while some lane needs it."""
+    n1, nb = S.n_blocks, S.block_size
+    dtype = S.dtype
+    S = jax.tree.map(jax.lax.stop_gradient, S)
+
+    def shifted(sig):
+        return BlockTridiagonal(S.lower, S.diag - sig * jax.vmap(jnp.diag)(shift_w), S.upper)
+
+    if conservative:
+        def count(sig):
+            return _factor(shifted(sig), 0.0, index="inertia")[2] - offset
+
+        zero, one = jnp.zeros((), dtype), jnp.ones((), dtype)
+        i0 = jnp.zeros((), jnp.int32)
+
+        def grow(c):  # lo ← 4 lo until no eigenvalue lies below it; hi keeps the last lo with one
+            lo, hi, j, _ = c
+            lo2 = jnp.where(j == 0, -one, 4 * lo)
+            return lo2, lo, j + 1, count(lo2)
+
+        lo, hi, _, _ = jax.lax.while_loop(lambda c: (c[3] > 0) & (c[2] < 40), grow, (zero, zero, i0, count(zero)))
+
+        def bisect(c):
+            lo, hi, k = c
+            mid = 0.5 * (lo + hi)
+            below = count(mid) > 0
+            return jnp.where(below, lo, mid), jnp.where(below, mid, hi), k + 1
+
+        sigma, _, _ = jax.lax.while_loop(lambda c: (c[0] < 0) & (c[2] < 4), bisect, (lo, hi, i0))
+    else:
+        sigma = jnp.zeros((), dtype)
+    fac, _ = _factor(shifted(sigma), 0.0)
+    fr = jnp.asarray(mask, dtype)[..., None]
+
+    def orth(Y):
+        return jnp.linalg.qr((fr * Y).reshape(n1 * nb, _RITZ))[0].reshape(n1, nb, _RITZ)
+
+    X0 = jnp.asarray(np.random.default_rng(0).standard_normal((n1, nb, _RITZ)), dtype)
+    X = jax.lax.fori_loop(0, _RITZ_ITERS, lambda _, X: orth(_substitute(fac, X)), orth(X0))
+    H = jnp.einsum("nbi,nbj->ij", X, fr * S.matvec(X), precision=jax.lax.Precision.HIGHEST)
+    if conservative:
+        th, Y = jnp.linalg.eigh(0.5 * (H + H.T))
+        lam, y = th[0], Y[:, 0]
+    else:
+        lam, y = jax.pure_callback(_ritz_eig_host, (jax.ShapeDtypeStruct((), dtype),
+                                                    jax.ShapeDtypeStruct((_RITZ,), dtype)), H,
+                                   vmap_method="broadcast_all")
+    return lam, jnp.einsum("nbi,i->nb", X, y)
+
+
+def _stability_iterative(scene, J, layout=_LAYOUTS["3d"]):
+    """:func:`_stability_from_jacobian` in O(N): :func:`_lowest_mode` of the block-tridiagonal
+    ``Ks = W^-½ J C W^-½`` (constrained dofs decoupled with a positive diagonal)."""
+    free, col, sw = _stiffness_scales(scene, J, layout)
+    r, c = 1 / sw, col / sw
+    Ks = BlockTridiagonal(r[1:, :, None] * J.lower * c[:-1, None, :], r[:, :, None] * J.diag * c[:, None, :],
+                          r[:-1, :, None] * J.upper * c[1:, None, :])
+    lam, v = _lowest_mode(Ks, free, free, _conservative(scene))
+    v = v / sw
+    i = jnp.argmax(jnp.abs(v))
+    return lam, v / v.reshape(-1)[i]
+
+
+def _stability_from_jacobian(scene, J, layout=_LAYOUTS["3d"], dense=False):
+    """``(stability, critical mode (N+1, b) in z units, unit max-norm)`` from the scaled residual's
+    Jacobian ``J`` at an equilibrium: the smallest eigenvalue (of the symmetric part; the smallest
+    real part for non-conservative loads) of the dimensionless stiffness ``∂r/∂z`` on the free
+    dofs, per unit length (``Ks = W^-½ K W^-½`` with ``W`` the nodal Voronoi weights over ℓ), so
+    that it approximates that of the continuum operator and does not scale with N. ``dense``
+    (static): by a dense eigendecomposition (:func:`_stability_dense`) instead of the O(N)
+    subspace iteration (:func:`_stability_iterative`)."""
+    return (_stability_dense if dense else _stability_iterative)(scene, J, layout)
 
 
 # --------------------------------------------------------------------------- solve core
 @filter_jit
-def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=_LAYOUTS["3d"]):
+def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=_LAYOUTS["3d"], dense=False):
     """Continuation from scene A to scene B (a homotopy of their leaves), with the branch switch,
     the stability and the IFT attachment. One compiled continuation loop whatever the options: the
     three phases (the path; with ``branch="stable"`` and an unstable end point, the path again
     with an imperfection along the critical mode; the imperfection removed) are a ``lax.scan``.
-    ``layout``: the unknowns (:class:`_Layout`)."""
+    ``layout``: the unknowns (:class:`_Layout`); ``dense`` (static): the stability by a dense
+    eigendecomposition. The stability (and with ``branch="stable"`` the critical mode) of a phase
+    is computed under a ``lax.cond`` only where it is used; under ``vmap`` the cond runs for every
+    lane and phase, which the O(N) default keeps cheap."""
     residual, scene_of = _make_residual(static, t, layout)
     sg = jax.lax.stop_gradient
     dtype = phi0.dtype
@@ -794,8 +868,8 @@ def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=_LAYOUTS["3d"])
         o = _continuation(residual, start, (pa, pb), lam0, 1.0, tol, opts, zw, symmetric=_conservative(sceneB),
                           active=active, arclength=opts.arclength & (i != 2), layout=layout)
         want = active & (opts.stability | (opts.switch & (i == 0)))
-        st, v = jax.lax.cond(want, lambda: _stability_from_jacobian(scene_of((pa, pb, o["lam"])), o["J"], layout),
-                             lambda: (nan, z6))
+        st, v = jax.lax.cond(want, lambda: _stability_from_jacobian(scene_of((pa, pb, o["lam"])), o["J"], layout,
+                                                                    dense), lambda: (nan, z6))
         g = jnp.where(i == 0, sg(opts.imperfection * v * w[:, None] * free), g)
         need = jnp.where(i == 0, opts.switch & o["ok"] & (st < 0), need)
         return (o["base"], g, need, o["ok"]), (o, st)
@@ -844,7 +918,31 @@ def _raise(res, what):
             f"(residual {float(np.max(np.asarray(res.residual))):.3g}, {int(np.max(np.asarray(res.iterations)))} "
             "Newton iterations). Try a better initial guess (init=), a smaller first_step, more "
             "max_steps, continuation='arclength' (limit points, sharp turns of the path), or a finer "
-            "mesh; pass raise_on_failure=False to get the partial result.")
+            "mesh; pass throw=False to get the partial result.")
+
+
+def _throw_of(throw, raise_on_failure, what):
+    """The failure switch: ``throw``, or the deprecated spelling ``raise_on_failure`` (warns; it
+    takes precedence over the default ``throw=True``, and contradicting ``throw=False`` is an
+    error)."""
+    if raise_on_failure is None:
+        return bool(throw)
+    warnings.warn(f"{what}: raise_on_failure= is deprecated and will be removed in the next release; "
+                  "use throw= (same meaning)", DeprecationWarning, stacklevel=3)
+    if not throw and raise_on_failure:
+        raise ValueError(f"{what}: throw=False and the deprecated raise_on_failure=True disagree; pass throw= only")
+    return bool(raise_on_failure)
+
+
+def _stability_mode(stability):
+    """``(on, dense)`` of the ``stability`` option: True (the O(N) default), False or ``"dense"``."""
+    if isinstance(stability, str):
+        if stability != "dense":
+            raise ValueError(f"stability must be True, False or 'dense'; got {stability!r}")
+        return True, True
+    if not isinstance(stability, (bool, np.bool_)):
+        raise ValueError(f"stability must be True, False or 'dense'; got {stability!r}")
+    return bool(stability), False
 
 
 def _model_layout(scene, model):
@@ -883,7 +981,7 @@ def _start_for(layout, scene, init, t):
 def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None, t=0.0, tol=1e-10,
                  max_iter=15, max_steps=200, first_step=0.25, min_step=1e-4, ls_steps=4, trust_region=1.0,
                  continuation="load", max_step=None, branch="path", imperfection=0.05, stability=True,
-                 raise_on_failure=True, model="3d") -> StaticResult:
+                 throw=True, model="3d", raise_on_failure=None) -> StaticResult:
     """Equilibrium of ``scene`` with its external loads (gravity, field, loads) scaled by
     ``load_factor``, by continuation from ``start_factor`` (default 0, or ``load_factor`` when
     ``init`` is given: a warm start) at time ``t`` (for loads with ``scale(t)``).
@@ -921,9 +1019,29 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
     buckling, a rod in an antiparallel field); the 3D solve or :func:`natural_modes` tells.
     ``init`` must then be in the x–z plane.
 
+    ``stability``: ``True`` (default) fills ``stability`` with the smallest eigenvalue of the
+    tangent stiffness by shift-invert subspace iteration on its block-tridiagonal factorisation
+    (O(N), a handful of extra block solves and, for an unstable equilibrium, a few extra
+    factorisations to place the shift below the most negative eigenvalue: it adds a small
+    fraction to a solve, also under ``vmap``); it sees the few eigenvalues nearest zero (for
+    non-conservative loads, the smallest real part among them). ``"dense"``: a dense
+    eigendecomposition of the whole tangent stiffness (every eigenvalue; O(N³), seconds at
+    N = 200, and for non-conservative loads a host call); ``False``: not computed (NaN). The
+    stability index behind ``critical_factor`` and the load-step control is always computed: it
+    is the negative-pivot count of the factorisation each Newton pass makes anyway.
+    ``benchmarks/statics_stability.py`` measures the three.
+
+    ``throw`` (default True): raise :class:`StaticSolveError` if the solve does not reach the
+    requested load; ``throw=False`` returns the partial result (read ``converged``,
+    ``load_factor``, ``residual``). ``raise_on_failure=`` is the deprecated spelling of ``throw=``
+    (it still works, with a ``DeprecationWarning``).
+
     Damping and drag are ignored. Differentiable (IFT) w.r.t. every floating-point leaf of
-    ``scene`` and ``load_factor``. Jittable and vmappable with ``raise_on_failure=False``. Every
-    option is traced: one compilation per scene structure and size serves all of them."""
+    ``scene`` and ``load_factor``. Jittable and vmappable with ``throw=False``. Every numerical
+    option is traced: one compilation per scene structure and size serves all of them
+    (``stability="dense"`` compiles its own program)."""
+    throw = _throw_of(throw, raise_on_failure, "solve_static")
+    on, dense = _stability_mode(stability)
     layout = _model_layout(scene, model)
     if isinstance(scene, Scene) and getattr(scene, "constraint", None) is not None:
         from .statics_kirchhoff import static_result_kirchhoff
@@ -931,7 +1049,7 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
         return static_result_kirchhoff(scene, init, load_factor=load_factor, start_factor=start_factor, t=t, tol=tol,
                                        max_iter=max_iter, max_steps=max_steps, first_step=first_step,
                                        min_step=min_step, continuation=continuation, branch=branch,
-                                       stability=stability, raise_on_failure=raise_on_failure)
+                                       stability=on, throw=throw, dense=dense)
     _check_scene(scene, "solve_static")
     phi0, R0 = _start_for(layout, scene, init, t)
     if start_factor is None:
@@ -946,9 +1064,9 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
         max_step = 0.1 if continuation == "arclength" else 1.0
     opts = _opts(dtype, tol=tol, first_step=first_step, min_step=min_step, max_step=max_step, trust=trust_region,
                  imperfection=imperfection, max_iter=max_iter, max_steps=max_steps, ls_steps=ls_steps,
-                 continuation=continuation, branch=branch, stability=stability)
-    res = _solve_core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, jnp.asarray(t, dtype), opts, layout)
-    if raise_on_failure:
+                 continuation=continuation, branch=branch, stability=on)
+    res = _solve_core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, jnp.asarray(t, dtype), opts, layout, dense)
+    if throw:
         _raise(res, "solve_static")
     return res
 
@@ -956,7 +1074,7 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
 def static_sweep(scenes: Scene, init=None, *, load_factors=None, t=0.0, tol=1e-10, max_iter=15,
                  max_steps=100, first_step=1.0, min_step=1e-4, ls_steps=4, trust_region=1.0,
                  continuation="load", max_step=None, branch="path", imperfection=0.05, stability=True,
-                 raise_on_failure=True, model="3d") -> StaticResult:
+                 throw=True, model="3d", raise_on_failure=None) -> StaticResult:
     """Quasi-static sweep in one compiled ``lax.scan``: warm-started equilibria of a sequence.
 
     Either ``scenes`` is one scene and ``load_factors`` (K,) the load levels, or ``scenes`` is a
@@ -964,8 +1082,10 @@ def static_sweep(scenes: Scene, init=None, *, load_factors=None, t=0.0, tol=1e-1
     constructor over field values). Each equilibrium continues from the previous one (a homotopy
     that interpolates the scenes' leaves; the first from the rest state with zero load, or from
     ``init`` at the first level). Options as :func:`solve_static` (``model="planar"``: the planar
-    reduced model, every scene checked planar). Returns a :class:`StaticResult` with a leading
-    axis K."""
+    reduced model, every scene checked planar; ``throw``, ``stability`` as there). Returns a
+    :class:`StaticResult` with a leading axis K."""
+    throw = _throw_of(throw, raise_on_failure, "static_sweep")
+    on, dense = _stability_mode(stability)
     layout = _layout_of(model)
     if load_factors is not None:
         _model_layout(scenes, model)
@@ -1002,19 +1122,19 @@ def static_sweep(scenes: Scene, init=None, *, load_factors=None, t=0.0, tol=1e-1
         max_step = 0.1 if continuation == "arclength" else 1.0
     opts = _opts(dtype, tol=tol, first_step=first_step, min_step=min_step, max_step=max_step, trust=trust_region,
                  imperfection=imperfection, max_iter=max_iter, max_steps=max_steps, ls_steps=ls_steps,
-                 continuation=continuation, branch=branch, stability=stability)
-    res = _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, jnp.asarray(t, dtype), opts, layout)
-    if raise_on_failure:
+                 continuation=continuation, branch=branch, stability=on)
+    res = _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, jnp.asarray(t, dtype), opts, layout, dense)
+    if throw:
         _raise(res, "static_sweep")
     return res
 
 
 @filter_jit
-def _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, t, opts, layout=_LAYOUTS["3d"]):
+def _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, t, opts, layout=_LAYOUTS["3d"], dense=False):
     def step(carry, xs):
         dA, lfa, phi, R = carry
         dB, lfb = xs
-        r = _solve_core(static, dA, dB, jnp.stack([lfa, lfb]), phi, R, t, opts, layout)
+        r = _solve_core(static, dA, dB, jnp.stack([lfa, lfb]), phi, R, t, opts, layout, dense)
         return (dB, lfb, r.state.phi, r.state.R), r
 
     _, res = jax.lax.scan(step, (A0, lf0, phi0, R0), (stacked, lfs))

@@ -9,7 +9,10 @@ saddle-point Jacobian, O(N) block LU, line search) inside adaptive load continua
 solve at the reached load whose derivatives follow from the implicit function theorem. The
 internal force of the result is the multiplier (``StaticResult.n = λ``, material frame).
 Stability: the smallest eigenvalue of the tangent stiffness (Hessian of the Lagrangian) projected
-onto the constraint tangent space of the free dofs (dense SVD null space, N ≲ 200).
+onto the constraint tangent space of the free dofs, in O(N) from the inertia of the symmetrised
+saddle-point Jacobian (its negative-pivot count less the number of constraints, by Haynsworth's
+theorem) and shift-invert subspace iteration with its block LU; ``stability="dense"``: by a dense
+SVD null space and eigendecomposition (O(N³)).
 Reached through :func:`jaxbeam.solve_static` when ``scene.constraint`` is set.
 """
 
@@ -21,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import constraints as K
+from .blocktri import assemble_block_tridiagonal
 from .energy import applied_forces, internal_forces
 from .lie import exp_so3
 from .newton import newton_block
@@ -65,30 +69,40 @@ def _make_residual(static, off):
     return residual, scene_of
 
 
-def _stability(residual, base, args, scene):
-    """Smallest eigenvalue of the constrained tangent stiffness on the free dofs (dimensionless)."""
-    from .statics import _conservative
-
-    n = base[0].shape[0]
-    d0 = jnp.zeros((n, 9), base[0].dtype)
-    J = jax.jacfwd(lambda d: residual(d.reshape(n, 9), base, args).reshape(-1))(d0.reshape(-1))
-    free6 = np.concatenate([np.repeat(scene.position_free()[:, None], 3, 1), np.repeat(scene.rotation_free()[:, None], 3, 1)], 1)
+def _dense_scalings(scene, n):
+    """Index sets and scalings of the constrained tangent stiffness: free dofs ``qi`` and constraint
+    rows ``gi`` of the (N+1)·9 unknowns, the row scaling of the force/torque rows (ℓ²/EI, ℓ/EI) and
+    ``D = (√(ℓ³/EI), √(ℓ/EI))`` (the stiffness in the variables ``x̂ = D⁻¹ x`` is ``D K D``)."""
+    free6 = np.concatenate([np.repeat(scene.position_free()[:, None], 3, 1),
+                            np.repeat(scene.rotation_free()[:, None], 3, 1)], 1)
     q = np.zeros((n, 9), bool)
     q[:, :6] = free6
     off = K.offset(scene)
     g = np.zeros((n, 9), bool)
     g[(slice(1, None) if off else slice(None, -1)), 6:] = True
-    qi, gi = np.nonzero(q.reshape(-1))[0], np.nonzero(g.reshape(-1))[0]
     L, EI = _scales(scene.rod)
-    is_pos = np.concatenate([np.ones((n, 3), bool), np.zeros((n, 3), bool)], 1)
     is_pos9 = np.zeros((n, 9), bool)
-    is_pos9[:, :6] = is_pos
-    pos = is_pos9.reshape(-1)[qi]
-    # true stiffness (undo the row scaling ℓ²/EI, ℓ/EI), then D K D with D = (√(ℓ³/EI), √(ℓ/EI))
-    row_s = jnp.where(pos, L * L / EI, L / EI)
-    D = jnp.where(pos, jnp.sqrt(L**3 / EI), jnp.sqrt(L / EI))
+    is_pos9[:, :3] = True
+    row_s = jnp.where(is_pos9, L * L / EI, L / EI)
+    D = jnp.where(is_pos9, jnp.sqrt(L**3 / EI), jnp.sqrt(L / EI))
+    return q, g, off, row_s, D
+
+
+def _stability_dense(residual, base, args, scene):
+    """Smallest eigenvalue of the constrained tangent stiffness on the free dofs (dimensionless;
+    the smallest real part for non-conservative loads): ``Zᵀ D K D Z`` with ``Z`` an orthonormal
+    basis of the null space of ``G D`` (dense Jacobian and SVD, O(N³))."""
+    from .statics import _conservative
+
+    n = base[0].shape[0]
+    d0 = jnp.zeros((n, 9), base[0].dtype)
+    J = jax.jacfwd(lambda d: residual(d.reshape(n, 9), base, args).reshape(-1))(d0.reshape(-1))
+    q, g, _, row_s, D = _dense_scalings(scene, n)
+    qi, gi = np.nonzero(q.reshape(-1))[0], np.nonzero(g.reshape(-1))[0]
+    row_s, D = row_s.reshape(-1)[qi], D.reshape(-1)[qi]
+    # true stiffness (undo the row scaling ℓ²/EI, ℓ/EI), then D K D; the constraint G x = G D x̂
     Kqq = (J[qi][:, qi] / row_s[:, None]) * D[:, None] * D[None, :]
-    G = J[gi][:, qi] / D[None, :]
+    G = J[gi][:, qi] * D[None, :]
     _, _, Vt = jnp.linalg.svd(G)
     Z = Vt[G.shape[0]:].T  # G has full row rank 3N on the free dofs when one end is free
     Kr = Z.T @ Kqq @ Z
@@ -99,8 +113,35 @@ def _stability(residual, base, args, scene):
     return ev
 
 
+def _stability_kkt(residual, base, args, scene):
+    """:func:`_stability_dense`'s value in O(N): the saddle-point Jacobian (9×9 blocks) scaled to
+    the symmetric ``[D K D, D Gᵀ H c; c H G D, 0]`` (``H = diag(h_e)``, ``c = EI/ℓ²``; clamped dofs
+    and the unused multiplier slot decoupled with unit diagonal), whose inertia less the 3N
+    constraint rows is that of the reduced stiffness ``Zᵀ D K D Z`` (Haynsworth), and whose
+    shifted solves apply the reduced inverse: :func:`jaxbeam.statics._lowest_mode`."""
+    from .blocktri import BlockTridiagonal
+    from .statics import _conservative, _lowest_mode
+
+    n = base[0].shape[0]
+    dtype = base[0].dtype
+    J = assemble_block_tridiagonal(lambda d: residual(d, base, args), jnp.zeros((n, 9), dtype))
+    q, g, off, row_s, D = _dense_scalings(scene, n)
+    L, EI = _scales(scene.rod)
+    h = jax.lax.stop_gradient(scene.rod.h)
+    hslot = jnp.concatenate([jnp.ones((1,), dtype), h] if off else [h, jnp.ones((1,), dtype)])
+    qj, gj = jnp.asarray(q), jnp.asarray(g)
+    r = jnp.where(qj, D / row_s, jnp.where(gj, hslot[:, None] * EI / L**2, 1.0))
+    keep = jnp.asarray((np.arange(9)[None, :] >= 6) | q, dtype)  # clamped columns dropped (δ = 0 there)
+    c = jnp.where(qj, D, 1.0) * keep
+    unit = jax.vmap(jnp.diag)(1.0 - keep)  # the clamped rows δ = 0 keep their unit diagonal
+    S = BlockTridiagonal(r[1:, :, None] * J.lower * c[:-1, None, :], r[:, :, None] * J.diag * c[:, None, :] + unit,
+                         r[:-1, :, None] * J.upper * c[1:, None, :])
+    lam, _ = _lowest_mode(S, qj, qj, _conservative(scene), offset=int(g.sum()))
+    return lam
+
+
 @filter_jit
-def _core(static, dA, dB, lam_b, phi0, R0, t, tol, max_iter, max_steps, first_step, min_step, stability):
+def _core(static, dA, dB, lam_b, phi0, R0, t, tol, max_iter, max_steps, first_step, min_step, stability, dense=False):
     scene_b = eqx.combine(dB, static)
     off = K.offset(scene_b)
     residual, scene_of = _make_residual(static, off)
@@ -145,7 +186,8 @@ def _core(static, dA, dB, lam_b, phi0, R0, t, tol, max_iter, max_steps, first_st
     _, lam_el = K.unpack(jnp.concatenate([d0[:, :6], lt], -1), off)
     n_int = lam_el * EI / L**2
     _, m = internal_forces(scene.rod, phi, R)
-    stab = _stability(residual, sg(base), (dA, dB, lam, t), scene) if stability else jnp.full((), jnp.nan, dtype)
+    stab_fn = _stability_dense if dense else _stability_kkt
+    stab = stab_fn(residual, sg(base), (dA, dB, lam, t), scene) if stability else jnp.full((), jnp.nan, dtype)
     state = RodState(phi, R, jnp.zeros_like(phi), jnp.zeros_like(phi))
     lf = (1 - lam) * lam_b[0] + lam * lam_b[1]
     nan = jnp.full((), jnp.nan, dtype)
@@ -153,9 +195,10 @@ def _core(static, dA, dB, lam_b, phi0, R0, t, tol, max_iter, max_steps, first_st
 
 
 def solve_static_kirchhoff(scene, phi0, R0, *, start_factor, load_factor, t, tol, max_iter, max_steps, first_step,
-                           min_step, stability):
+                           min_step, stability, dense=False):
     """The constrained static solve behind :func:`jaxbeam.solve_static` (see the module
-    docstring); returns the fields of :class:`~jaxbeam.StaticResult` as a tuple."""
+    docstring); returns the fields of :class:`~jaxbeam.StaticResult` as a tuple. ``dense``: the
+    stability by a dense eigendecomposition instead of the O(N) inertia and subspace iteration."""
     from .statics import scaled_scene
 
     dtype = scene.rod.dtype
@@ -164,13 +207,14 @@ def solve_static_kirchhoff(scene, phi0, R0, *, start_factor, load_factor, t, tol
     dA, static = eqx.partition(A, eqx.is_inexact_array)
     dB, _ = eqx.partition(B, eqx.is_inexact_array)
     return _core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, jnp.asarray(t, dtype), float(tol), int(max_iter),
-                 int(max_steps), float(first_step), float(min_step), bool(stability))
+                 int(max_steps), float(first_step), float(min_step), bool(stability), bool(dense))
 
 
 def static_result_kirchhoff(scene, init, *, load_factor, start_factor, t, tol, max_iter, max_steps, first_step,
-                            min_step, continuation, branch, stability, raise_on_failure):
+                            min_step, continuation, branch, stability, throw, dense=False):
     """:func:`jaxbeam.solve_static` for a constrained scene: load continuation only
-    (``continuation="arclength"`` and ``branch="stable"`` are refused with that reason)."""
+    (``continuation="arclength"`` and ``branch="stable"`` are refused with that reason);
+    ``throw``: raise :class:`~jaxbeam.StaticSolveError` if it does not converge."""
     from .statics import StaticResult, _raise, _start
 
     if continuation != "load":
@@ -183,8 +227,8 @@ def static_result_kirchhoff(scene, init, *, load_factor, start_factor, t, tol, m
     K.check_constraint(scene, RodState(phi0, R0, jnp.zeros_like(phi0), jnp.zeros_like(phi0)), rtol=1e-6)
     out = solve_static_kirchhoff(scene, phi0, R0, start_factor=start_factor, load_factor=load_factor, t=t, tol=tol,
                                  max_iter=max(int(max_iter), 25), max_steps=max_steps, first_step=first_step,
-                                 min_step=min_step, stability=stability)
+                                 min_step=min_step, stability=stability, dense=dense)
     res = StaticResult(*out)
-    if raise_on_failure:
+    if throw:
         _raise(res, "solve_static")
     return res

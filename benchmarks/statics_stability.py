@@ -1,0 +1,155 @@
+"""Cost of the stability analysis of ``jaxbeam.solve_static``: the same solves with
+``stability=True`` (the default) and ``stability=False``.
+
+Cases:
+
+* ``P1``: case P1 (soft cantilever under its own weight), N = 16, one solve;
+* ``P2_sweep``: case P2 (P1 plus a 20 mT field), N = 16, ``jax.vmap`` of ``solve_static`` over 13
+  field directions in the x–z plane (0° to 180° from the rod axis), one compiled batched call;
+* ``follower``: the P1 rod at N = 200 under its own weight and a transverse follower end force
+  (``EndForce(follower=True)`` of 2 EI/ℓ², a non-conservative load), one solve;
+* ``kirchhoff``: the P1 rod as an inextensible (Kirchhoff) rod, ``constraint=Inextensible()``,
+  N = 50, under its own weight, one solve.
+
+Each record is timed from a cleared compilation cache: ``compile_s`` is the first call's time less
+the best later call (``run_s``, the best of several calls: the "second call" a user sees). The
+records also carry the reached ``stability`` value, convergence and Newton iterations, so that
+versions of the code can be compared on the same answers; ``--label`` tags the records (e.g.
+``before`` / ``after`` a change) and replaces earlier records with the same label and case in the
+JSON file, keeping the others; ``--cases`` picks cases. BLAS threads are left as the user's
+environment sets them.
+
+    python benchmarks/statics_stability.py [--quick] [--json PATH] [--label NAME] [--cases P1,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import inspect
+import json
+import platform
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+import jaxbeam as jb  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+CASES = ("P1", "P2_sweep", "follower", "kirchhoff")
+# the failure keyword of this version of the code (older versions spell it raise_on_failure)
+_NOTHROW = ({"throw": False} if "throw" in inspect.signature(jb.solve_static).parameters
+            else {"raise_on_failure": False})
+
+
+def _time(fn, repeat):
+    """``(compile_s, run_s, out)``: the first call from a cleared cache, then the best of ``repeat``."""
+    jax.clear_caches()
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
+    best = np.inf
+    for _ in range(repeat if first < 5.0 else 1):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - t0)
+    return max(first - best, 0.0), best, out
+
+
+def p1_scene(n):
+    return jb.case_scene("P1_soft_cantilever", n)[0]
+
+
+def p2_sweep_scenes(n, k=13):
+    scene = jb.case_scene("P2_magnetic_cantilever", n)[0]
+    B = 0.02
+    ang = jnp.deg2rad(jnp.linspace(0.0, 180.0, k))
+    fields = jnp.stack([B * jnp.cos(ang), jnp.zeros_like(ang), B * jnp.sin(ang)], -1)
+    return scene, fields
+
+
+def follower_scene(n):
+    scene = p1_scene(n)
+    rod = scene.rod
+    F = 2.0 * float(jnp.max(rod.K[:, 1:])) / float(rod.length) ** 2
+    return dataclasses.replace(scene, loads=(jb.EndForce(jnp.asarray([0.0, 0.0, -F]), follower=True),))
+
+
+def record(case, n, batch, stability, compile_s, run_s, res):
+    stab = np.asarray(res.stability)
+    return dict(case=case, n_elements=n, batch=batch, stability=bool(stability), compile_s=round(compile_s, 4),
+                run_s=round(run_s, 5), converged=int(np.sum(np.asarray(res.converged))),
+                iterations=int(np.max(np.asarray(res.iterations))),
+                stability_value=[None if np.isnan(v) else float(v) for v in np.atleast_1d(stab)])
+
+
+def run(quick, cases):
+    repeat = 2 if quick else 5
+    recs = []
+    n = 16
+    sc = p1_scene(n)
+    for stab in (True, False) if "P1" in cases else ():
+        c, r, res = _time(lambda: jb.solve_static(sc, stability=stab, **_NOTHROW), repeat)
+        recs.append(record("P1", n, 1, stab, c, r, res))
+        print(recs[-1], flush=True)
+
+    scene, fields = p2_sweep_scenes(n)
+    for stab in (True, False) if "P2_sweep" in cases else ():
+        @jax.jit
+        def sweep(fields):
+            return jax.vmap(lambda b: jb.solve_static(dataclasses.replace(scene, field=jb.UniformField(b)),
+                                                      stability=stab, **_NOTHROW))(fields)
+
+        c, r, res = _time(lambda: sweep(fields), repeat)
+        recs.append(record("P2_sweep", n, int(fields.shape[0]), stab, c, r, res))
+        print(recs[-1], flush=True)
+
+    n = 200
+    sc = follower_scene(n)
+    for stab in (False, True) if "follower" in cases else ():
+        c, r, res = _time(lambda: jb.solve_static(sc, stability=stab, **_NOTHROW), 1 if quick else 3)
+        recs.append(record("follower", n, 1, stab, c, r, res))
+        print(recs[-1], flush=True)
+
+    n = 50
+    sc = dataclasses.replace(p1_scene(n), constraint=jb.Inextensible())
+    for stab in (False, True) if "kirchhoff" in cases else ():
+        c, r, res = _time(lambda: jb.solve_static(sc, stability=stab, **_NOTHROW), 1 if quick else 3)
+        recs.append(record("kirchhoff", n, 1, stab, c, r, res))
+        print(recs[-1], flush=True)
+    return recs
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    ap.add_argument("--json", default=str(RESULTS / "statics_stability.json"))
+    ap.add_argument("--label", default="current", help="tag of this run's records (replaces earlier ones)")
+    ap.add_argument("--cases", default=",".join(CASES), help="comma-separated subset of " + ",".join(CASES))
+    a = ap.parse_args(argv)
+    cases = a.cases.split(",")
+    if not set(cases) <= set(CASES):
+        raise SystemExit(f"--cases: unknown case(s) {sorted(set(cases) - set(CASES))}; choose from {CASES}")
+    recs = run(a.quick, cases)
+    for r in recs:
+        r.update(label=a.label, quick=bool(a.quick), jax=jax.__version__, backend=jax.default_backend(),
+                 machine=platform.machine())
+    path = Path(a.json)
+    old = json.loads(path.read_text()) if path.exists() else []
+    out = [r for r in old if (r.get("label"), r.get("case")) not in {(a.label, c) for c in cases}] + recs
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=1))
+    print(f"wrote {path}")
+    by = {(r["case"], r["stability"]): r["run_s"] for r in recs}
+    for case in CASES:
+        if (case, True) in by and (case, False) in by:
+            print(f"{case}: stability on/off run time {by[(case, True)] / by[(case, False)]:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
