@@ -53,6 +53,15 @@ UNITS = {
     "damping.F": "N·s", "damping.G": "N·m²·s", "damping.alpha": "s",
     "drag.c": "N·s/m²", "drag.c_rot": "N·s", "integrator.dt": "s",
     "output.t_end": "s", "output.t0": "s", "output.save_interval": "s", "output.save_times": "s",
+    "contact.radius": "m", "contact.stiffness": "N/m² (force per length per penetration)", "contact.width": "m",
+    "contact.tolerance": "m", "contact.load": "N/m", "contact.friction.axial": "1", "contact.friction.transverse": "1",
+    "contact.friction.stick_velocity": "m/s", "contact.obstacles.point": "m", "contact.obstacles.normal": "1 (direction)",
+    "contact.obstacles.centre": "m", "contact.obstacles.radius": "m", "contact.obstacles.a": "m",
+    "contact.obstacles.b": "m", "contact.obstacles.axis": "1 (direction)", "contact.obstacles.start": "1 (direction)",
+    "contact.obstacles.bend_radius": "m", "contact.obstacles.angle": "rad", "contact.obstacles.smoothing": "m",
+    "contact.obstacles.vessels.centreline": "m", "contact.obstacles.vessels.radius": "m",
+    "fluid.density": "kg/m³", "fluid.viscosity": "Pa·s", "fluid.radius": "m", "fluid.c_normal": "N·s/m²",
+    "fluid.c_tangential": "N·s/m²", "fluid.drag_coefficient": "1",
 }
 
 #: Integrator kinds → class names looked up in ``jaxbeam.integrators`` (then ``jaxbeam``).
@@ -83,7 +92,18 @@ _LOADS = {
 _BCS = {"free": set(), "pinned": {"position"}, "clamped": {"position", "rotation", "motion"}}
 _MODELS = {"simo_reissner", "kirchhoff"}
 _REST = {"straight": set(), "arc": {"radius", "angle", "normal"}, "nodes": {"positions", "frames"}}
-_TOP = {"meta", "rod", "gravity", "fields", "loads", "boundary", "damping", "drag", "integrator", "output"}
+_TOP = {"meta", "rod", "gravity", "fields", "loads", "boundary", "damping", "drag", "contact", "fluid", "integrator",
+        "output"}
+#: obstacle kinds → (required keys, optional keys) of ``[[contact.obstacles]]``
+_OBSTACLES = {
+    "half_space": (("point", "normal"), ()),
+    "sphere": (("centre", "radius"), ()),
+    "capsule": (("a", "b", "radius"), ()),
+    "cylinder": (("a", "b", "radius"), ()),
+    "tube": (("a", "b", "radius"), ("capped",)),
+    "torus_section": (("centre", "axis", "start", "bend_radius", "radius", "angle"), ()),
+    "vessel_tree": (("vessels",), ("smoothing",)),
+}
 _REQUIRED_TOP = {"rod", "integrator", "output"}
 
 
@@ -422,6 +442,20 @@ def _validate(d, source="scene"):
             shapes = [(), (None if N is None else N + 1,)]
             out["drag"] = {"c": V.array(dr, "c", "drag", shapes, default=0.0, nonneg=True),
                            "c_rot": V.array(dr, "c_rot", "drag", shapes, default=0.0, nonneg=True)}
+    if "contact" in d:
+        out["contact"] = _contact(V, d["contact"], "contact", N)
+    if "fluid" in d:
+        fd = d["fluid"]
+        keys = {"density", "viscosity", "radius", "c_normal", "c_tangential", "drag_coefficient"}
+        if V.table(fd, "fluid", keys, ("radius",)) is not None:
+            f = {"radius": V.array(fd, "radius", "fluid", [(), (N,)], positive=True),
+                 "density": V.num(fd, "density", "fluid", default=1060.0, low=0, low_open=False),
+                 "viscosity": V.num(fd, "viscosity", "fluid", default=3.5e-3, low=0, low_open=False),
+                 "drag_coefficient": V.num(fd, "drag_coefficient", "fluid", default=0.0, low=0, low_open=False)}
+            for k in ("c_normal", "c_tangential"):
+                if k in fd:
+                    f[k] = V.num(fd, k, "fluid", low=0, low_open=False)
+            out["fluid"] = f
     # integrator
     it = d.get("integrator", {})
     dt = None
@@ -464,6 +498,114 @@ def _validate(d, source="scene"):
     if V.problems:
         raise SceneFileError(V.problems, source)
     return out
+
+
+def _contact(V, c, p, N):
+    """``[contact]``: rod radius, penalty (stiffness and width, or tolerance/load for
+    ``Contact.for_rod``), Gauss points, ``[contact.friction]`` and ``[[contact.obstacles]]``."""
+    keys = {"radius", "stiffness", "width", "tolerance", "load", "n_points", "friction", "obstacles"}
+    if V.table(c, p, keys, ("radius", "obstacles")) is None:
+        return None
+    out = {"radius": V.array(c, "radius", p, [(), (N,)], positive=True)}
+    if ("stiffness" in c) != ("width" in c):
+        V.err(f"{p}.stiffness", c.get("stiffness", _MISSING), f"both {p}.stiffness and {p}.width, or neither "
+              "(then set from the rod by contact.tolerance and contact.load)")
+    for k in ("stiffness", "width", "tolerance", "load"):
+        if k in c:
+            out[k] = V.num(c, k, p, low=0)
+    out["n_points"] = V.num(c, "n_points", p, integer=True, low=1, low_open=False, default=3)
+    if "friction" in c:
+        fr = c["friction"]
+        if V.table(fr, f"{p}.friction", {"axial", "transverse", "stick_velocity"}, ("axial",)) is not None:
+            ax = V.num(fr, "axial", f"{p}.friction", low=0, low_open=False)
+            out["friction"] = {"axial": ax, "transverse": V.num(fr, "transverse", f"{p}.friction", low=0, low_open=False,
+                                                                default=ax),
+                               "stick_velocity": V.num(fr, "stick_velocity", f"{p}.friction", low=0, default=1e-4)}
+    obs = c.get("obstacles", [])
+    if not isinstance(obs, list) or not obs:
+        V.err(f"{p}.obstacles", obs, "a non-empty array of tables ([[contact.obstacles]])")
+        return out
+    out["obstacles"] = [_obstacle(V, o, f"{p}.obstacles[{i}]") for i, o in enumerate(obs)]
+    return out
+
+
+def _obstacle(V, o, p):
+    if not isinstance(o, dict):
+        return V.err(p, o, "a table")
+    kind = V.choice(o, "kind", p, set(_OBSTACLES))
+    if kind is None:
+        return None
+    req, opt = _OBSTACLES[kind]
+    V.table(o, p, {"kind", *req, *opt}, req)
+    out = {"kind": kind}
+    for k in req + opt:
+        if k not in o:
+            continue
+        if k == "vessels":
+            vs = o[k]
+            if not isinstance(vs, list) or not vs:
+                V.err(f"{p}.vessels", vs, "a non-empty array of tables with centreline (P, 3) and radius (P,)")
+                continue
+            lst = []
+            for i, v in enumerate(vs):
+                q = f"{p}.vessels[{i}]"
+                if V.table(v, q, {"name", "centreline", "radius"}, ("centreline", "radius")) is None:
+                    continue
+                cl = V.array(v, "centreline", q, [(None, 3)])
+                P = len(cl) if cl is not None else None
+                r = V.array(v, "radius", q, [(), (P,)], positive=True, what="radii along the centreline (radius > 0)")
+                if cl is not None and len(cl) < 2:
+                    V.err(f"{q}.centreline", cl, "at least 2 points")
+                e = {"centreline": cl, "radius": r}
+                if isinstance(v.get("name"), str):
+                    e["name"] = v["name"]
+                lst.append(e)
+            out["vessels"] = lst
+        elif k == "capped":
+            out[k] = V.boolean(o, k, p, False)
+        elif k in ("point", "normal", "centre", "a", "b", "axis", "start"):
+            out[k] = V.array(o, k, p, [(3,)])
+        else:
+            out[k] = V.num(o, k, p, low=0, low_open=(k != "smoothing"))
+    return out
+
+
+def _build_contact(c, rod, A_):
+    from . import obstacles as O
+    from .contact import Contact, Friction
+
+    obs = []
+    for o in c["obstacles"]:
+        k = o["kind"]
+        if k == "half_space":
+            obs.append(O.HalfSpace(A_(o["point"]), A_(o["normal"])))
+        elif k == "sphere":
+            obs.append(O.Sphere(A_(o["centre"]), A_(o["radius"])))
+        elif k in ("capsule", "cylinder"):
+            obs.append({"capsule": O.Capsule, "cylinder": O.Cylinder}[k](A_(o["a"]), A_(o["b"]), A_(o["radius"])))
+        elif k == "tube":
+            obs.append(O.Tube(A_(o["a"]), A_(o["b"]), A_(o["radius"]), capped=o.get("capped", False)))
+        elif k == "torus_section":
+            obs.append(O.TorusSection(A_(o["centre"]), A_(o["axis"]), A_(o["start"]), A_(o["bend_radius"]),
+                                      A_(o["radius"]), A_(o["angle"])))
+        else:
+            obs.append(O.VesselTree([A_(v["centreline"]) for v in o["vessels"]], [A_(v["radius"]) for v in o["vessels"]],
+                                    smoothing=o.get("smoothing")))
+    fr = c.get("friction")
+    friction = None if fr is None else Friction(A_(fr["axial"]), A_(fr["transverse"]), A_(fr["stick_velocity"]))
+    if "stiffness" in c:
+        return Contact(tuple(obs), A_(c["radius"]), A_(c["stiffness"]), A_(c["width"]), friction=friction,
+                       n_points=c["n_points"])
+    return Contact.for_rod(rod, tuple(obs), A_(c["radius"]), tolerance=c.get("tolerance"), load=c.get("load"),
+                           friction=friction, n_points=c["n_points"])
+
+
+def _build_fluid(f, A_):
+    from .fluid import Fluid
+
+    return Fluid(A_(f["radius"]), A_(f["density"]), A_(f["viscosity"]),
+                 c_tangential=None if "c_tangential" not in f else A_(f["c_tangential"]),
+                 c_normal=None if "c_normal" not in f else A_(f["c_normal"]), drag_coefficient=A_(f["drag_coefficient"]))
 
 
 def _check_grid(V, o, dt):
@@ -765,7 +907,9 @@ def _build(d, dtype=None, scene_only=False):
     drag = Drag(A_(d["drag"]["c"]), A_(d["drag"]["c_rot"])) if "drag" in d else None
     scene = Scene(rod, left=bc(d["boundary"]["left"]), right=bc(d["boundary"]["right"]),
                   gravity=A_(d["gravity"]["g"]) if "gravity" in d else None, field=field, loads=tuple(loads),
-                  damping=damping, drag=drag, constraint=Inextensible() if r.get("model") == "kirchhoff" else None)
+                  damping=damping, drag=drag, constraint=Inextensible() if r.get("model") == "kirchhoff" else None,
+                  contact=_build_contact(d["contact"], rod, A_) if "contact" in d else None,
+                  fluid=_build_fluid(d["fluid"], A_) if "fluid" in d else None)
     if scene_only:
         return scene
     it = d["integrator"]

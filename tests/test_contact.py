@@ -337,3 +337,64 @@ def test_terminal_velocity_broadside_and_end_on():
     assert abs(out["broadside"] - w / cn) < 1e-4 * w / cn
     assert abs(out["end-on"] - w / ct) < 1e-4 * w / ct
     assert np.isclose(cn / ct, 1.5467, atol=1e-4)
+
+
+# --------------------------------------------------------------------------- scene files
+SCENE_TOML = """
+[rod]
+length = 0.05
+n_elements = 4
+section = { kind = "circular", radius = 0.001 }
+material = { E = 5e6, nu = 0.5, rho = 2000.0 }
+
+[contact]
+radius = 0.001
+tolerance = 2e-5
+
+[contact.friction]
+axial = 0.04
+transverse = 0.1
+
+[[contact.obstacles]]
+kind = "half_space"
+point = [0.0, 0.0, -0.01]
+normal = [0.0, 0.0, 1.0]
+
+[[contact.obstacles]]
+kind = "vessel_tree"
+vessels = [{ name = "parent", centreline = [[0.0, 0.0, 0.0], [0.04, 0.0, 0.0]], radius = [0.003, 0.003] },
+           { centreline = [[0.04, 0.0, 0.0], [0.07, 0.02, 0.0]], radius = [0.0025, 0.002] }]
+
+[fluid]
+radius = 0.001
+
+[integrator]
+kind = "generalized_alpha"
+dt = 1e-3
+
+[output]
+t_end = 0.01
+"""
+
+
+def test_scene_file_contact_and_fluid():
+    """Obstacles, friction and fluid from a scene file (blood defaults filled in), the file
+    written back and read again unchanged, and unknown keys and bad values refused by name."""
+    from jaxbeam.fluid import Fluid
+    from jaxbeam.scenefile import SceneFileError, dumps_scene, loads_scene
+
+    spec = loads_scene(SCENE_TOML)
+    scene, _, _ = spec.build()
+    assert isinstance(scene.contact.obstacles[1], VesselTree) and isinstance(scene.fluid, Fluid)
+    assert float(scene.contact.friction.transverse) == 0.1 and float(scene.fluid.density) == 1060.0
+    assert np.isclose(float(scene.contact.width), 1e-5)  # tolerance/2 (Contact.for_rod)
+    assert loads_scene(dumps_scene(spec)) == spec
+    bad = (SCENE_TOML.replace("axial = 0.04", "axial = -0.04\nspeed = 3")
+           .replace("radius = [0.0025, 0.002]", "radius = [0.0025, 0.0]")
+           .replace('kind = "half_space"', 'kind = "half_space"\nheight = 1'))
+    with pytest.raises(SceneFileError) as e:
+        loads_scene(bad)
+    msg = str(e.value)
+    for key in ("contact.friction.speed", "contact.friction.axial", "contact.obstacles[0].height",
+                "contact.obstacles[1].vessels[1].radius"):
+        assert key in msg
