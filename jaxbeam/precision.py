@@ -1,22 +1,23 @@
 """What floating-point precision to use for what, and a warning when round-off would dominate.
 
-**Which precision.** float64 (``jax.config.update("jax_enable_x64", True)`` at the start of the
-program, before any array is made) is the precision for validation, convergence studies,
-gradients checked against finite differences, static solves with tight tolerances and any run
-whose error budget lies below about 1e-4 of the rod length; it costs about as much per step as
-float32 on a CPU. float32 (JAX's default) serves design loops, sweeps, optimisation and GPU
-batches, where 1e-4–1e-3 of the length is enough: the explicit integrator compensates its state
-updates in float32 by default (``ExplicitLGVI(compensated=None)``), which keeps long rollouts
-within that band (``benchmarks/precision.py``: the tip error against float64 on P1, P2, G1).
-Without compensation (``compensated=False``) the rounding of the rotation update ``R cay(f)``
-accumulates linearly with the step count, about 0.4·steps·eps of the length at the tip
-(6e-3·ℓ after 1.25e5 steps on P2); float32 Newton tolerances of the implicit integrators must
-be loosened (e.g. ``rtol=1e-4``), their step counts are small.
+**Which precision.** Use float64 — ``jax.config.update("jax_enable_x64", True)`` at the start of
+the program, before any array is made — for validation against references, convergence
+studies, gradients checked against finite differences, static solves and implicit integrators
+with tight Newton tolerances, and any result needed to better than about 1e-5 of the rod length;
+a CPU runs it at 1–2× float32's time per step. float32 (JAX's default) serves design sweeps,
+optimisation loops and GPU batches: the explicit integrator compensates its state updates there
+by default (``ExplicitLGVI(compensated=None)``), which keeps the tip within about 1e-5 of the
+length of the float64 rollout over 10⁵–2.5·10⁵ steps on P1, P2 and G1
+(``benchmarks/precision.py``). Without compensation (``compensated=False``) the rounding of the
+rotation update ``R cay(f)`` costs orthogonality the same way step after step, and the tip error
+grows linearly with the step count, up to about 0.4·steps·eps of the length (5e-3·ℓ on P2 at
+N = 200 over 1.25·10⁵ steps, 1e-2·ℓ with Δt halved). In float32 the implicit integrators need
+looser Newton tolerances (e.g. ``rtol=1e-4``); their step counts are small.
 
 :func:`warn_roundoff` (called by :func:`jaxbeam.simulate`) estimates the round-off error of a
-rollout from its step count and the dtype's machine epsilon, with constants measured on the
-benchmark cases, and warns when it exceeds both the discretisation error scale of the mesh and
-:data:`ROUNDOFF_FLOOR`.
+rollout from its step count and the dtype's machine epsilon, with constants measured on those
+cases, and warns (:class:`RoundoffWarning`, a ``UserWarning``) when it exceeds both the
+discretisation error scale of the mesh and :data:`ROUNDOFF_FLOOR`, naming the remedy.
 """
 
 from __future__ import annotations
@@ -28,13 +29,14 @@ import numpy as np
 __all__ = ["roundoff_estimate", "discretisation_scale", "warn_roundoff", "RoundoffWarning", "ROUNDOFF_FLOOR"]
 
 #: Tip error per step and eps, in units of the rod length, of a plain (uncompensated) explicit
-#: rollout: its round-off grows linearly in the step count (benchmarks/precision.py, P2 at
-#: N = 200: 6e-3·ℓ after 1.25e5 float32 steps and twice that with Δt halved).
+#: rollout, whose round-off grows linearly in the step count: the largest measured
+#: (benchmarks/precision.py, float32 against float64: 0.33 and 0.36 on P2 at N = 200 over
+#: 1.25e5 and 2.5e5 steps, 0.1 on P1 at N = 50, 6e-4 on G1).
 PLAIN_PER_STEP = 0.4
 #: The same for the compensated step, whose residual round-off (the force evaluation's, which
-#: does not accumulate in the state) grows like √steps: tip error ≈ COMPENSATED_PER_ROOT_STEP
-#: ·√steps·eps·ℓ.
-COMPENSATED_PER_ROOT_STEP = 1.0
+#: does not accumulate in the state) stays near a floor: tip error ≈ COMPENSATED_PER_ROOT_STEP
+#: ·√steps·eps·ℓ bounds the measured ones (0.14–0.26 on P1 and P2, 0.004 on G1).
+COMPENSATED_PER_ROOT_STEP = 0.3
 #: Spatial discretisation error ≈ DISCRETISATION_H2 / N² of the length (second order in the
 #: element length; P1's tip at N = 10…80, benchmarks/explicit_core.py).
 DISCRETISATION_H2 = 0.1

@@ -121,11 +121,14 @@ class ExplicitLGVI(AbstractIntegrator):
     newton_tol: float | None = None
     #: Compensated summation of the state updates (position, rotation, velocities): the step
     #: carries the rounding error of each stored state component in its ``aux``
-    #: (:class:`Compensation`) and adds it back with the next increment. In float32 the rounding
-    #: of the rotation update ``R cay(f)`` otherwise grows linearly with the step count (about
-    #: 0.4·steps·eps of the length at a tip, :mod:`jaxbeam.precision`). ``None``: on for dtypes
-    #: narrower than float64, off in float64 (whose rounding is negligible at any affordable step
-    #: count; the float64 step is then the plain one, unchanged).
+    #: (:class:`Compensation`) and adds it back with the next increment, the rotation's as the
+    #: increment ``R(cay(f) − I)`` formed on its own. Without it, in float32 the rounding of
+    #: ``cay(f)`` (entries near 1 carrying an increment of order ``|ω|Δt``) costs orthogonality
+    #: alike at every step, and the tip error grows linearly with the step count (up to about
+    #: 0.4·steps·eps of the length, :mod:`jaxbeam.precision`); with it a float32 step takes
+    #: about 1.2× as long. ``None``: on for dtypes narrower than float64, off in float64 (whose
+    #: rounding is negligible at any affordable step count; the float64 step is then the plain
+    #: one, unchanged).
     compensated: bool | None = None
     #: Inside a √-block a recomputed step also keeps the strain map's logarithms θ and half
     #: rotations exp(θ/2) (3 + 9 numbers per element): its gradient ran 3–6 % faster for about
