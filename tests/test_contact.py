@@ -154,6 +154,30 @@ def test_incline_sliding_and_sticking():
     assert abs(creep - 1e-4 * rho / np.sqrt(1 - rho**2)) < 1e-2 * creep
 
 
+def test_friction_force_and_spin_torque_on_a_floor():
+    """On a rod lying on a floor at its equilibrium penetration (normal force q per length):
+    sliding axially gives −μ_a q L, spinning about its axis at ω (surface speed ωr ≫ v_s) gives
+    the transverse force μ_t q L and the torque −μ_t q r L about the axis (it opposes the spin),
+    and the friction power is negative for any velocities (a dissipative force)."""
+    from jaxbeam.contact import friction_forces
+
+    n, L, mua, mut = 6, 0.05, 0.05, 0.3
+    rod = rod_of(n, L)
+    c = Contact.for_rod(rod, (HalfSpace(),), R_ROD, friction=Friction(mua, mut, 1e-6))
+    q = float(rod.rhoA[0]) * 9.81
+    phi = rod.rest_phi.at[:, 2].set(R_ROD - float(c.penetration(q)))
+    z = jnp.zeros((n + 1, 3))
+    f, tau = friction_forces(c, rod, phi, rod.rest_R, z.at[:, 0].set(0.01), z, 0.0)
+    assert np.allclose(f.sum(0), [-mua * q * L, 0.0, 0.0], rtol=1e-6, atol=1e-12)
+    f, tau = friction_forces(c, rod, phi, rod.rest_R, z, z.at[:, 0].set(10.0), 0.0)
+    assert np.allclose(f.sum(0), [0.0, -mut * q * L, 0.0], rtol=1e-6, atol=1e-12)
+    assert np.allclose(tau.sum(0), [-mut * q * R_ROD * L, 0.0, 0.0], rtol=1e-6, atol=1e-15)
+    k1, k2 = jax.random.split(jax.random.PRNGKey(1))
+    v, w = 0.01 * jax.random.normal(k1, (n + 1, 3)), 10.0 * jax.random.normal(k2, (n + 1, 3))
+    f, tau = friction_forces(c, rod, phi, rod.rest_R, v, w, 0.0)
+    assert float(jnp.sum(f * v) + jnp.sum(tau * w)) < 0
+
+
 def _fixed_step_rollout(scene, x0):
     """``n`` generalized-α steps of a traced size ``dt``: one compilation for every step size."""
     @jax.jit
