@@ -97,6 +97,26 @@ def test_compensated_chunks_chain_and_differentiate():
     assert np.isfinite(g32) and abs(g32 - g64) <= 1e-4 * abs(g64), (g32, g64)
 
 
+def test_compensated_with_damping_and_drag():
+    """The carried Kelvin–Voigt strains and the Compensation share the aux: a damped, dragged
+    P2 rollout (N = 10, 2000 steps) in float32 stays on float64 where the plain step drifts."""
+
+    def tips(dtype, compensated):
+        scene, _ = jb.case_scene("P2", 10, dtype=dtype)
+        scene = eqx.tree_at(lambda s: (s.damping, s.drag), scene,
+                            (jb.KelvinVoigt.from_ratio(scene.rod, 1e-6), jb.Drag(c=jnp.asarray(0.04, dtype))),
+                            is_leaf=lambda x: x is None)
+        integ = jb.ExplicitLGVI(dt=5e-6, check_stability=False, compensated=compensated)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RoundoffWarning)
+            return np.asarray(jb.simulate(scene, integ, t1=2000 * 5e-6, save_every=500).tip, np.float64)
+
+    ref = tips(jnp.float64, None)
+    e_plain = np.max(np.linalg.norm(tips(jnp.float32, False) - ref, axis=-1)) / 0.05
+    e_comp = np.max(np.linalg.norm(tips(jnp.float32, True) - ref, axis=-1)) / 0.05
+    assert e_comp < 1e-6 and e_plain > 10 * e_comp, (e_plain, e_comp)
+
+
 def test_roundoff_warning():
     scene, _ = jb.case_scene("P2", 20, dtype=jnp.float32)
     plain = jb.ExplicitLGVI(dt=4e-6, compensated=False)
