@@ -27,6 +27,9 @@ SMALL = {
                                                        "inverse_statics_path.json", "inverse_statics_stiffness.json"]),
     "multistart_search": (["--n", "6", "--iters", "2", "--grid", "2"], ["multistart_search.png", "multistart_search.json"]),
     "design_coil_currents": (["--n", "6", "--iters", "2"], ["design_coil_currents.png", "design_coil_currents.json"]),
+    # no element-count flag: its catheter mesh is fixed (one branch, two iterations)
+    "catheter_navigation": (["--branch", "left", "--iters", "2"], ["catheter_navigation.json",
+                                                                   "catheter_navigation_left.png"]),
     "quickstart": ([], []),  # the README's example as it stands (N = 20); writes quickstart.png into its folder
 }
 
@@ -78,6 +81,8 @@ def test_scene_file_page_names_every_key():
         names |= set(req) | set(opt)
     for vec, opt in sf._LOADS.values():
         names |= {vec} | set(opt)
+    for req, opt in getattr(sf, "_OBSTACLES", {}).items():  # contact obstacles: kinds and keys
+        names |= {req} | set(opt[0]) | set(opt[1])
     missing = sorted(n for n in names if not re.search(rf"\b{re.escape(n)}\b", page))
     assert not missing, f"docs/scene_files.md does not name {missing}"
 
