@@ -31,7 +31,7 @@ def timed(n, dt, steps, batch=None):
     scene, _ = jb.case_scene("P1", n)
     integ = jb.ExplicitLGVI(dt=dt, check_stability=False)
     x0 = scene.initial_state()
-    run = lambda s: jb.simulate(s, integ, x0, t1=steps * dt, checkpoint=False, throw=False).tip
+    run = lambda s: jb.simulate(s, integ, x0, t1=steps * dt, checkpoint=jb.checkpointing.NoCheckpoint(), throw=False).tip
     if batch:
         scenes = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape) if isinstance(a, jax.Array) else a, scene)
         run = jax.vmap(run)

@@ -1,7 +1,8 @@
 """Cost of gradients through rollouts: time of loss-and-gradient over time of the forward rollout,
-and compiled peak memory against the number of steps, for each of ``simulate``'s checkpoint modes:
-``True`` (√-blocks), ``"steps"`` (every step's input stored, each step rematerialised once) and
-``False`` (every step's linearisation stored).
+and compiled peak memory against the number of steps, for each of ``simulate``'s checkpoint strategies,
+recorded by their former labels: ``True`` (``RecursiveCheckpoint()``: √-blocks), ``"steps"``
+(``StepCheckpoint()``: every step's input stored, each step rematerialised once) and ``False``
+(``NoCheckpoint()``: every step's linearisation stored).
 
     python benchmarks/gradients.py [--quick] [--json PATH] [--n 10,40] [--threads K] [--plot-only]
                                    [--integrators explicit_lgvi,generalized_alpha]
@@ -40,13 +41,18 @@ import jax.numpy as jnp  # noqa: E402
 import jaxbeam as jb  # noqa: E402
 
 
+#: The record's mode label (as in the results files) → the strategy it runs.
+CHECKPOINT = {True: jb.checkpointing.RecursiveCheckpoint(), "steps": jb.checkpointing.StepCheckpoint(),
+              False: jb.checkpointing.NoCheckpoint()}
+
+
 def make(n, integ, steps, checkpoint):
     scene0, _ = jb.case_scene("P3", n)
 
     def loss(B):
         ts = jnp.linspace(0.0, steps * integ.dt, B.shape[0])
         scene = jb.Scene(scene0.rod, gravity=scene0.gravity, field=jb.PiecewiseLinearField(ts, B), drag=scene0.drag)
-        sol = jb.simulate(scene, integ, t1=steps * integ.dt, checkpoint=checkpoint, throw=False)
+        sol = jb.simulate(scene, integ, t1=steps * integ.dt, checkpoint=CHECKPOINT[checkpoint], throw=False)
         return jnp.sum(sol.tip[-1] ** 2)
 
     return loss

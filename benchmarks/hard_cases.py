@@ -76,7 +76,7 @@ def long_run(n, dtype, quick):
     scene, case = jb.case_scene("P1", n, dtype=dtype)
     steps = 100_000 if quick else 1_000_000
     dt = 2.5e-5
-    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), t1=steps * dt, save_every=steps // 200, checkpoint=False)
+    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), t1=steps * dt, save_every=steps // 200, checkpoint=jb.checkpointing.NoCheckpoint())
     H = jax.vmap(lambda s: jb.energies(scene, s).total)(sol.states)
     mgl = float(jnp.sum(scene.rod.node_mass())) * 9.81 * case["length_m"]
     return float(jnp.max(jnp.abs(H - H[0]))) / mgl
@@ -406,7 +406,7 @@ def snap_dynamic(n, dtype, quick):
     steps = int(round((t1 + (p2 - p1) / r2) / dt / 4)) * 4
     rtol, atol = (1e-10, 1e-12) if dtype == jnp.float64 else (1e-4, 1e-6)  # default fails in float32
     sol = jb.simulate(scene, jb.GeneralizedAlpha(dt, rho_inf=0.8, rtol=rtol, atol=atol), t1=steps * dt,
-                      save_every=4, checkpoint=False)
+                      save_every=4, checkpoint=jb.checkpointing.NoCheckpoint())
     ts = np.asarray(sol.ts, float)
     ta = tip_angle(sol.states.R[:, -1])
     rate = np.gradient(ta, ts)

@@ -39,7 +39,7 @@ STATIC_N = (16, 64, 256)
 
 def run(scene, integ, steps):
     x0 = scene.initial_state()
-    f = lambda s: jb.simulate(s, integ, x0, t1=steps * integ.dt, checkpoint=False, throw=False).tip[-1]
+    f = lambda s: jb.simulate(s, integ, x0, t1=steps * integ.dt, checkpoint=jb.checkpointing.NoCheckpoint(), throw=False).tip[-1]
     comp, best, tip, _ = compile_and_time(f, scene)
     return comp, best, np.asarray(tip)
 

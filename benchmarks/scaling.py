@@ -74,7 +74,7 @@ def steps_for(name, n, quick):
 
 def rollout_fn(integ, steps):
     def fn(scene):
-        sol = jb.simulate(scene, integ, t1=steps * integ.dt, checkpoint=False, throw=False)
+        sol = jb.simulate(scene, integ, t1=steps * integ.dt, checkpoint=jb.checkpointing.NoCheckpoint(), throw=False)
         return sol.tip[-1], sol.iterations[-1], sol.failed_step, sol.unconverged_step
 
     return fn

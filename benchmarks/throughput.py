@@ -60,7 +60,7 @@ def worker(args):
     def run(name, dtype, B, steps, dt, timed):
         scenes, length = scenes_of(name, dtype, B)
         integ = jb.ExplicitLGVI(dt=dt, check_stability=False)
-        fn = lambda s: jb.simulate(s, integ, t1=steps * dt, checkpoint=False, throw=False).tip[-1]
+        fn = lambda s: jb.simulate(s, integ, t1=steps * dt, checkpoint=jb.checkpointing.NoCheckpoint(), throw=False).tip[-1]
         smap = sh.ShardedMap(fn)
         t0 = time.perf_counter()
         comp = smap.compile(scenes)

@@ -66,7 +66,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 def make(method, dt, **kw):
     dt = jnp.asarray(dt)
     if method == "genalpha":
-        return GeneralizedAlpha(dt, rho_inf=jnp.asarray(kw.get("rho_inf", 0.8)), jacobian=kw.get("jacobian", "fresh"))
+        return GeneralizedAlpha(dt, rho_inf=jnp.asarray(kw.get("rho_inf", 0.8)), jacobian=jb.newton.LaggedJacobian() if kw.get("jacobian") == "lagged" else jb.newton.FreshJacobian())
     if method == "midpoint":
         return ImplicitMidpoint(dt)
     if method == "explicit":

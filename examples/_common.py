@@ -50,12 +50,14 @@ def p3(n):
     return jb.case_scene("P3", n)[0]
 
 
-def rollout(scene, t1, ts, dt=DT, checkpoint="steps"):
+def rollout(scene, t1, ts, dt=DT, checkpoint=None):
     """Explicit rollout from rest, saved at ``ts`` (non-finite states give a NaN loss, no raise).
-    Reverse mode stores every step's input (``checkpoint="steps"``: a few MB for these rods and
-    horizons, and the fastest gradient; pass ``True`` for √-memory). The stability check runs on
+    Reverse mode stores every step's input (``checkpoint=None``: ``StepCheckpoint()``, a few MB for
+    these rods and horizons, and the fastest gradient; pass ``RecursiveCheckpoint()`` for
+    √-memory). The stability check runs on
     the concrete scenes (the targets); inside the optimiser's gradient the scene is traced and
     the check is skipped (``Solution.stability_check`` says so)."""
+    checkpoint = jb.checkpointing.StepCheckpoint() if checkpoint is None else checkpoint
     return jb.simulate(scene, jb.ExplicitLGVI(dt=dt), t1=t1, ts=ts, throw=False, checkpoint=checkpoint)
 
 

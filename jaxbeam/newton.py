@@ -9,6 +9,7 @@ Jacobian — never a tape of Newton iterations — so forward mode (jvp, jacfwd)
 
 from __future__ import annotations
 
+import warnings
 from functools import partial
 
 import equinox as eqx
@@ -22,7 +23,86 @@ from jax.ad_checkpoint import checkpoint_name
 #: recompute only the linearisation at it, not the iterations.
 NEWTON_SOLUTION = "jaxbeam_newton_solution"
 
-__all__ = ["newton_small", "newton_block", "NewtonStats"]
+__all__ = [
+    "AbstractJacobianReuse",
+    "FreshJacobian",
+    "LaggedJacobian",
+    "NewtonStats",
+    "as_jacobian_reuse",
+    "newton_block",
+    "newton_small",
+]
+
+
+# ---------------------------------------------------------------------------------------------
+# Jacobian reuse: when a Newton solve assembles and factors its Jacobian
+# ---------------------------------------------------------------------------------------------
+
+
+class AbstractJacobianReuse(eqx.Module):
+    """When a Newton solve of an implicit integrator assembles and factors its block-tridiagonal
+    Jacobian: at every iteration (:class:`FreshJacobian`, Newton's method) or only when the kept
+    factors stop working (:class:`LaggedJacobian`, a simplified Newton; optimistix's ``Chord``
+    keeps one Jacobian for the whole solve). The settings are static (part of the compiled
+    program). Derivatives do not depend on the choice: the implicit-function tangent always uses
+    the exact Jacobian at the converged solution."""
+
+
+class FreshJacobian(AbstractJacobianReuse):
+    """Assemble and factor the Jacobian at every Newton iteration (quadratic convergence; the
+    default, and the faster choice under ``vmap``, where a lagged refactorisation of any lane is
+    paid by every lane)."""
+
+
+class LaggedJacobian(AbstractJacobianReuse):
+    """Keep the block-LU factors from iteration to iteration and from time step to time step;
+    refactor only when a lagged iteration contracts by less than ``theta_max`` (θ = |δ_k|/|δ_{k−1}|),
+    breaks down or leaves the trust region (that update is not taken: the next iteration
+    refactors at the same point). Lagged iterations converge linearly, so they stop on the
+    estimated error θ/(1−θ)·|δ| ≤ tol (Hairer & Wanner IV.8); ``iterations`` counts them too, and
+    the ``max_iter`` cap counts each as ¼. Same solution to the Newton tolerance, same
+    derivatives, fewer factorisations: 1.4–3× faster single rollouts of ``GeneralizedAlpha``."""
+
+    theta_max: float = eqx.field(static=True, default=0.2)
+
+    def __check_init__(self):
+        if not 0.0 < float(self.theta_max) < 1.0:
+            raise ValueError(f"theta_max (contraction above which a lagged Jacobian is refreshed) must lie in "
+                             f"(0, 1); got {self.theta_max}")
+
+
+def as_jacobian_reuse(jacobian, theta_max=None, *, owner="", warn=True, stacklevel=4) -> AbstractJacobianReuse:
+    """``jacobian`` as a reuse policy: an :class:`AbstractJacobianReuse` as is, the former strings
+    ``"fresh"``/``"lagged"`` translated with a ``DeprecationWarning`` naming the new spelling.
+    ``theta_max`` (the integrators' former separate setting; None: not given) overrides the
+    lagged policy's, with a ``DeprecationWarning`` too. ``owner`` names the integrator in
+    messages; ``warn=False`` translates without warning (for a setting already warned about).
+    Anything else is a ``ValueError`` naming ``jacobian``."""
+    who = f"{owner}: " if owner else ""
+    if theta_max is not None and not 0.0 < float(theta_max) < 1.0:
+        raise ValueError(f"{who}theta_max (contraction above which a lagged Jacobian is refreshed) must lie in "
+                         f"(0, 1); got {theta_max}")
+    if isinstance(jacobian, str) and jacobian in ("fresh", "lagged"):
+        new = "FreshJacobian()" if jacobian == "fresh" else (
+            "LaggedJacobian()" if theta_max is None else f"LaggedJacobian(theta_max={theta_max!r})")
+        if warn:
+            warnings.warn(f"{who}jacobian={jacobian!r} is deprecated and will be removed in the next release: pass "
+                          f"jacobian=jaxbeam.{new}", DeprecationWarning, stacklevel=stacklevel)
+        if jacobian == "fresh":
+            return FreshJacobian()
+        return LaggedJacobian() if theta_max is None else LaggedJacobian(theta_max=theta_max)
+    if not isinstance(jacobian, AbstractJacobianReuse):
+        # a ValueError naming the parameter, as for every bad setting
+        raise ValueError(  # noqa: TRY004
+            f"{who}jacobian must be jaxbeam.FreshJacobian() or jaxbeam.LaggedJacobian(theta_max=...); got {jacobian!r}")
+    if theta_max is not None:
+        if warn:
+            warnings.warn(f"{who}theta_max= is deprecated and will be removed in the next release: pass "
+                          f"jacobian=jaxbeam.LaggedJacobian(theta_max={theta_max!r})", DeprecationWarning,
+                          stacklevel=stacklevel)
+        if isinstance(jacobian, LaggedJacobian):
+            return LaggedJacobian(theta_max=theta_max)
+    return jacobian
 
 
 def _solve_small(J, r):

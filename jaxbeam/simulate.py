@@ -1,13 +1,16 @@
 """Rollouts: a scene and an integrator in, states at the requested save times out.
 
 The whole rollout is one ``lax.scan`` (compiled once per scene structure and step count); save
-times are step multiples, states are stored only at chunk ends, and with ``checkpoint=True`` each
-chunk's steps are rematerialised in reverse mode in √-sized blocks, so gradient memory grows like
-√T rather than T (each step is rematerialised inside its block as well: only step inputs and
-converged Newton solutions are stored). ``checkpoint="steps"`` stores every step's input and
-rematerialises each step once (memory ∝ T × the state, no extra forward rollout). A non-finite
-state or an unconverged solve is recorded with its step; by default :func:`simulate` then raises
-:class:`SimulationError` naming the step, the time and a remedy.
+times are step multiples, states are stored only at chunk ends, and with
+``checkpoint=RecursiveCheckpoint()`` (the default) each chunk's steps are rematerialised in
+reverse mode in √-sized blocks, so gradient memory grows like √T rather than T (each step is
+rematerialised inside its block as well: only step inputs and converged Newton solutions are
+stored). ``StepCheckpoint()`` stores every step's input and rematerialises each step once (memory
+∝ T × the state, no extra forward rollout); ``NoCheckpoint()`` stores every step's linearisation
+(:mod:`jaxbeam.checkpointing`). A non-finite state or an unconverged solve is recorded with its
+step, and ``Solution.result`` is the :class:`~jaxbeam.RESULTS` item of the first failure; by
+default :func:`simulate` then raises :class:`SimulationError` naming the step, the time and the
+item's remedy.
 
 Save times given as a traced array (``ts`` computed inside ``jax.jit``) are saved by the
 rollout itself: the scan carries a buffer of the saved states and a pointer to the next save,
@@ -27,15 +30,24 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._checks import concrete, is_traced
+from ._checks import concrete
+from .checkpointing import (
+    AbstractCheckpoint,
+    NoCheckpoint,
+    RecursiveCheckpoint,
+    StepCheckpoint,
+    as_checkpoint,
+    default_block_length,
+)
 from .integrators.base import AbstractIntegrator, StepStats
 from .lie import exp_so3, log_so3, mm, mtm
 from .newton import NEWTON_SOLUTION
+from .outcome import RESULTS, failure_message, first_failure
 from .precision import warn_roundoff
 from .scene import RodState, Scene
 from .xla_options import filter_jit, jit
 
-__all__ = ["simulate", "Solution", "SimulationError", "save_steps"]
+__all__ = ["SimulationError", "Solution", "save_steps", "simulate"]
 
 COARSE_TRACE = 1.0 + 2.0 * math.cos(0.9 * math.pi)  # trace of a rotation by 0.9·π
 
@@ -47,6 +59,8 @@ LONG_RUN_S = 600.0
 #: order of magnitude of ``benchmarks/results/scaling.json``): explicit integrators, implicit ones.
 _STEP_COST = {"explicit": (5e-6, 1e-6), "implicit": (2e-4, 4e-5)}
 OFF_GRID = ("error", "nearest", "interpolate")
+#: Default ``checkpoint`` of :func:`simulate`: √-blocks.
+DEFAULT_CHECKPOINT = RecursiveCheckpoint()
 
 
 class SimulationError(RuntimeError):
@@ -61,7 +75,10 @@ class Solution(eqx.Module):
     ``residual``: max relative residual, ``converged``: all steps converged), ``failed_step``
     (first step whose state is not finite, −1 if none), ``unconverged_step`` (first step whose
     solve did not converge, −1 if none) and ``coarse_step`` (first step where the relative rotation
-    of two neighbouring sections exceeded 0.9·π: the mesh is too coarse for the curvature).
+    of two neighbouring sections exceeded 0.9·π: the mesh is too coarse for the curvature), and
+    ``result``, the :class:`~jaxbeam.RESULTS` item of the earliest of these failures
+    (``RESULTS.successful`` if none; ``RESULTS[sol.result]`` is its message with the remedy;
+    ``None`` only in a Solution built outside :func:`simulate`).
 
     ``ts`` are the times of the returned states: the requested save times, or the steps they were
     moved to with ``off_grid="nearest"``. ``stability_check`` says what became of the integrator's
@@ -80,6 +97,7 @@ class Solution(eqx.Module):
     dt: float = eqx.field(static=True)
     t0: float = eqx.field(static=True)
     stability_check: str = eqx.field(static=True, default="")
+    result: RESULTS | None = None
 
     @property
     def tip(self):
@@ -247,24 +265,20 @@ def _aggregate(a: StepStats, b: StepStats):
     )
 
 
-def _block_length(n):
-    """Block length for √-checkpointing n steps: the divisor b of n within a factor 2 of √n with
-    the least n/b + b (one block scan and no remainder scan: the step is compiled once, not
-    twice), else ⌈√n⌉ with a remainder."""
-    r = math.sqrt(n)
-    divisors = [b for b in range(max(1, int(r / 2)), int(2 * r) + 1) if n % b == 0]
-    return min(divisors, key=lambda b: n // b + b) if divisors else int(math.ceil(r))
+_block_length = default_block_length  # the default √-block length of RecursiveCheckpoint
 
 
 def _scan_steps(body, carry, n, checkpoint, remat_steps=False, keep=(NEWTON_SOLUTION,), after=None):
-    """Run ``body`` n times; how reverse mode stores the steps depends on ``checkpoint``:
+    """Run ``body`` n times; how reverse mode stores the steps depends on ``checkpoint`` (a
+    :class:`~jaxbeam.checkpointing.AbstractCheckpoint`):
 
-    - ``False``: every step's linearisation is stored (memory ∝ n × a step's residuals);
-    - ``"steps"``: only every step's input is stored and each step is rematerialised when the
-      backward pass reaches it, keeping Newton solutions (memory ∝ n × the state; one extra
-      step linearisation per step, no extra Newton iterations);
-    - ``True``: √n blocks, each rematerialised in reverse mode (memory ∝ √n; one extra forward
-      rollout). ``remat_steps``: each step of a block is rematerialised too, keeping Newton
+    - :class:`NoCheckpoint`: every step's linearisation is stored (memory ∝ n × a step's residuals);
+    - :class:`StepCheckpoint`: only every step's input is stored and each step is rematerialised
+      when the backward pass reaches it, keeping Newton solutions (memory ∝ n × the state; one
+      extra step linearisation per step, no extra Newton iterations);
+    - :class:`RecursiveCheckpoint`: √n blocks (or ``block_length``), each rematerialised in
+      reverse mode (memory ∝ √n; one extra forward rollout). ``remat_steps``: each step of a
+      block is rematerialised too, keeping Newton
       solutions (and the values named in ``keep``), so a block's backward pass stores only the
       step inputs and those (explicit step 3.4–4.9×, generalized-α 1.8–3× less memory, no
       slower).
@@ -277,18 +291,22 @@ def _scan_steps(body, carry, n, checkpoint, remat_steps=False, keep=(NEWTON_SOLU
     ``after(c, extra) -> (c, extra)``: applied after every step outside the step's checkpoint,
     on the carry ``(c, extra)`` (the save buffers of a rollout with traced save steps: linear
     updates, so reverse mode stores only their indices, not the buffers, per step)."""
+    if not isinstance(checkpoint, (RecursiveCheckpoint, StepCheckpoint, NoCheckpoint)):
+        raise TypeError(f"unknown checkpointing strategy {checkpoint!r}")
     if n == 0:
         return carry
-    if checkpoint == "steps" or (checkpoint is True and remat_steps):
-        names = (NEWTON_SOLUTION,) if checkpoint == "steps" else keep
+    per_step = isinstance(checkpoint, StepCheckpoint)
+    recursive = isinstance(checkpoint, RecursiveCheckpoint)
+    if per_step or (recursive and remat_steps):
+        names = (NEWTON_SOLUTION,) if per_step else keep
         body = jax.checkpoint(body, policy=jax.checkpoint_policies.save_only_these_names(*names), prevent_cse=False)
     if after is not None:
         step = body
         body = lambda c: after(step(c[0]), c[1])
     run = lambda c, k: jax.lax.scan(lambda c, _: (body(c), None), c, None, length=k)[0]
-    if checkpoint is not True or n < 16:
+    b = checkpoint.blocks(n) if recursive else None
+    if b is None:
         return run(carry, n)
-    b = _block_length(n)
     a, r = divmod(n, b)
     block = jax.checkpoint(lambda c: run(c, b), prevent_cse=False)
     carry = jax.lax.scan(lambda c, _: (block(c), None), carry, None, length=a)[0]
@@ -444,7 +462,7 @@ def simulate(
     t0: float = 0.0,
     ts=None,
     save_every: int | None = None,
-    checkpoint: bool | str = True,
+    checkpoint: AbstractCheckpoint | bool | str = DEFAULT_CHECKPOINT,
     throw: bool = True,
     off_grid: str = "error",
     max_steps: int | None = MAX_STEPS,
@@ -458,12 +476,15 @@ def simulate(
     the times on the grid), ``"nearest"`` (saved at the nearest step; ``Solution.ts`` holds those
     steps' times) or ``"interpolate"`` (interpolated between the two steps around each time:
     positions and velocities linearly, rotations along the geodesic ``R_a exp(s·log(R_aᵀR_b))``).
-    ``throw=False`` returns the :class:`Solution` with ``failed_step``/``unconverged_step`` set
-    instead of raising.
-    ``checkpoint`` sets what reverse mode stores: ``True`` (√-blocks: memory ∝ √steps, one extra
-    forward rollout), ``"steps"`` (every step's input and Newton solution: memory ∝ steps × the
-    state, a fraction of ``False``'s, at about its speed: no extra forward rollout) or ``False``
-    (every step's linearisation).
+    ``throw=False`` returns the :class:`Solution` with ``result`` (a :class:`~jaxbeam.RESULTS`
+    item) and ``failed_step``/``unconverged_step``/``coarse_step`` set instead of raising.
+    ``checkpoint`` sets what reverse mode stores (:mod:`jaxbeam.checkpointing`):
+    :class:`~jaxbeam.RecursiveCheckpoint` ``(block_length=None)`` (√-blocks: memory ∝ √steps, one
+    extra forward rollout), :class:`~jaxbeam.StepCheckpoint` (every step's input and Newton
+    solution: memory ∝ steps × the state, a fraction of :class:`~jaxbeam.NoCheckpoint`'s, at about
+    its speed: no extra forward rollout) or :class:`~jaxbeam.NoCheckpoint` (every step's
+    linearisation). The former spellings ``True``, ``"steps"`` and ``False`` still work for one
+    release, with a ``DeprecationWarning``.
     ``max_steps``: a run of more steps is refused before it starts, with a rough wall-time
     estimate (``None`` lifts the limit); a run estimated at over ten minutes is warned about.
     Works under ``jax.jit``/``jax.vmap``/``jax.grad``: host-side checks that need concrete values
@@ -471,10 +492,7 @@ def simulate(
     ``Solution.stability_check`` says so; errors are raised by ``eqx.error_if`` with a message
     that cannot include the step (inspect the Solution). ``t0``, ``t1`` and ``dt`` must be
     concrete: they fix the number of steps."""
-    if isinstance(checkpoint, (bool, np.bool_)):
-        checkpoint = bool(checkpoint)
-    elif not (isinstance(checkpoint, str) and checkpoint == "steps"):
-        raise ValueError(f"checkpoint must be True, False or 'steps'; got {checkpoint!r}")
+    checkpoint = as_checkpoint(checkpoint)
     if off_grid not in OFF_GRID:
         raise ValueError(f"off_grid must be one of {', '.join(map(repr, OFF_GRID))}; got {off_grid!r}")
     if max_steps is not None and not (isinstance(max_steps, (int, np.integer)) and max_steps >= 1):
@@ -553,6 +571,7 @@ def simulate(
         dt=dt,
         t0=float(t0),
         stability_check=stability,
+        result=first_failure(bad, unconv, coarse, integrator.unconverged_result),
     )
     if throw:
         sol = _raise_on_failure(sol, scene, integrator)
@@ -575,41 +594,25 @@ def _prepend(first, rest):
 
 
 def _raise_on_failure(sol, scene, integrator):
-    bad, unconv, coarse = concrete(sol.failed_step), concrete(sol.unconverged_step), concrete(sol.coarse_step)
-    if bad is None or unconv is None or coarse is None:  # traced: cannot format the step into the message
-        states = eqx.error_if(
-            sol.states, (sol.failed_step >= 0) | (sol.unconverged_step >= 0) | (sol.coarse_step >= 0),
-            "jaxbeam rollout produced a non-finite state, an unconverged solve or a mesh too coarse "
-            "for its curvature; rerun with throw=False and read Solution.failed_step / "
-            "unconverged_step / coarse_step for the step and time",
-        )
+    """Raise :class:`SimulationError` for the earliest failure of ``sol`` (its :class:`RESULTS`
+    item's message, with the integrator, step and time put in), or return ``sol``. Traced step
+    reports (under ``jit``/``vmap``/``grad``): ``eqx.error_if`` per failure kind, with the item's
+    message but without the step."""
+    unconverged = integrator.unconverged_result
+    result = first_failure(sol.failed_step, sol.unconverged_step, sol.coarse_step, unconverged)
+    steps = ((RESULTS.mesh_too_coarse, sol.coarse_step), (RESULTS.nonfinite_state, sol.failed_step),
+             (unconverged, sol.unconverged_step))
+    if any(concrete(k) is None for _, k in steps):  # traced: cannot format the step into the message
+        states = sol.states
+        for item, _ in steps:
+            states = eqx.error_if(states, result == item, (
+                f"jaxbeam rollout ({type(integrator).__name__}): {failure_message(item, partial=False)} "
+                "Rerun with throw=False and read Solution.result and failed_step / unconverged_step / "
+                "coarse_step for the step and time"))
         return eqx.tree_at(lambda s: s.states, sol, states)
-    dt, t0 = sol.dt, sol.t0
-    first = [int(x) for x in (bad, unconv, coarse) if int(x) >= 0]
-    if int(coarse) >= 0 and int(coarse) == min(first):
-        k = int(coarse)
-        raise SimulationError(
-            f"mesh too coarse at step {k} (t = {t0 + k * dt:.6g} s): two neighbouring sections turned "
-            "by more than 0.9·π relative to each other, where the discrete curvature log(R_jᵀR_{j+1}) "
-            "is about to wrap. Remedy: increase n_elements (or reduce the load); throw=False returns "
-            "the partial Solution."
-        )
-    if int(unconv) >= 0 and (int(bad) < 0 or int(unconv) <= int(bad)):
-        k = int(unconv)
-        if type(integrator).__name__ == "ExplicitLGVI":
-            remedy = "reduce dt (the rotation per step must stay below a half turn)"
-        else:
-            remedy = ("reduce dt, or raise max_iter; in float32 loosen the Newton tolerances "
-                      "(e.g. rtol=1e-4, atol=1e-6: the float64 defaults lie below float32 round-off)")
-        raise SimulationError(
-            f"{type(integrator).__name__}: solve did not converge at step {k} (t = {t0 + k * dt:.6g} s). "
-            f"Remedy: {remedy}; throw=False returns the partial Solution."
-        )
-    if int(bad) >= 0:
-        k = int(bad)
-        raise SimulationError(
-            f"{type(integrator).__name__}: non-finite state (NaN or inf) at step {k} "
-            f"(t = {t0 + k * dt:.6g} s) with dt = {dt:.3g} s. Remedy: reduce dt (see "
-            "jaxbeam.explicit_stability_limit), add damping, or use an implicit integrator."
-        )
-    return sol
+    if bool(result == RESULTS.successful):
+        return sol
+    item, k = next((it, int(concrete(k))) for it, k in steps if bool(result == it))
+    detail = f" with dt = {sol.dt:.3g} s" if item is RESULTS.nonfinite_state else ""
+    raise SimulationError(failure_message(item, step=k, time=sol.t0 + k * sol.dt, who=type(integrator).__name__,
+                                          detail=detail))

@@ -101,13 +101,14 @@ def design_scene(p, t1):
     )
 
 
-def design_loss(p, v0, integ, t1, checkpoint=False):
+def design_loss(p, v0, integ, t1, checkpoint=None):
     """Scalar of a rollout from rest shape with initial velocity ``v0`` (node 0 clamped): tip
     position, a rotation entry and the tip's angular velocity, at t1."""
     scene = design_scene(p, t1)
     x0 = scene.initial_state()
     x0 = jb.RodState(x0.phi, x0.R, x0.v.at[1:].set(v0[1:]), x0.omega)
-    sol = jb.simulate(scene, integ, x0, t1=t1, ts=[t1 / 3, t1], checkpoint=checkpoint)
+    sol = jb.simulate(scene, integ, x0, t1=t1, ts=[t1 / 3, t1],
+                      checkpoint=jb.checkpointing.NoCheckpoint() if checkpoint is None else checkpoint)
     twist = sol.states.R[-1, -1, 1, 2]
     return jnp.sum(sol.tip[-1] * _W) / 0.05 + twist + 10 * jnp.sum(sol.states.omega[-1, -1] ** 2) * 2e-5
 

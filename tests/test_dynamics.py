@@ -80,7 +80,7 @@ def test_time_varying_field_power_balance():
     mismatch = []
     for dt in (2e-5, 1e-5):
         n = int(round(0.02 / dt))
-        sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), t1=n * dt, save_every=1, checkpoint=False)
+        sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), t1=n * dt, save_every=1, checkpoint=jb.checkpointing.NoCheckpoint())
         H = energy_series(scene, sol)
         P = jax.vmap(lambda s, t: jb.field_power(scene, s, t))(sol.states, sol.ts)
         work = jnp.concatenate([jnp.zeros(1), jnp.cumsum(0.5 * (P[1:] + P[:-1]) * dt)])
@@ -156,7 +156,7 @@ def test_first_frequency_timoshenko():
     T = 2 * np.pi / w_ref
     dt = 2e-5
     nsteps = int(np.ceil(11 * T / dt))
-    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), x0, t1=nsteps * dt, save_every=1, checkpoint=False)
+    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), x0, t1=nsteps * dt, save_every=1, checkpoint=jb.checkpointing.NoCheckpoint())
     z = np.asarray(sol.tip[:, 2])
     t = np.asarray(sol.ts)
     i = np.where((z[:-1] > 0) & (z[1:] <= 0))[0]
@@ -184,7 +184,7 @@ def test_kelvin_voigt_modal_damping_ratio():
     dt = 0.9 * jb.explicit_stability_limit(scene, x0).dt_max  # the damping of the stiff modes sets it
     every = 10
     nsteps = every * int(np.ceil(3.2 * 2 * np.pi / w1 / (dt * every)))
-    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), x0, t1=nsteps * dt, save_every=every, checkpoint=False)
+    sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt), x0, t1=nsteps * dt, save_every=every, checkpoint=jb.checkpointing.NoCheckpoint())
     z, t = np.asarray(sol.tip[:, 2]), np.asarray(sol.ts)
     i = np.where((z[1:-1] > z[:-2]) & (z[1:-1] >= z[2:]))[0] + 1  # maxima, refined by a parabola
     a, b_, c_ = z[i - 1], z[i], z[i + 1]

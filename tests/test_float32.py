@@ -22,7 +22,7 @@ def _tips(dtype, compensated, n=20, dt=2e-5, steps=6000, saves=4):
     integ = jb.ExplicitLGVI(dt=dt, check_stability=False, compensated=compensated)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RoundoffWarning)
-        sol = jb.simulate(scene, integ, t1=steps * dt, save_every=steps // saves, checkpoint=False)
+        sol = jb.simulate(scene, integ, t1=steps * dt, save_every=steps // saves, checkpoint=jb.checkpointing.NoCheckpoint())
     assert sol.states.phi.dtype == dtype and sol.states.R.dtype == dtype
     return np.asarray(sol.tip, np.float64), case["length_m"]
 
@@ -50,7 +50,7 @@ _REF_OMEGA_TIP = np.array([0.0, 16.82655615739599, 0.0])
 def test_float64_step_unchanged():
     scene, case = jb.case_scene("P2", 8, dtype=jnp.float64)
     run = lambda c: jb.simulate(scene, jb.ExplicitLGVI(dt=2e-5, check_stability=False, compensated=c),
-                                t1=300 * 2e-5, checkpoint=False)
+                                t1=300 * 2e-5, checkpoint=jb.checkpointing.NoCheckpoint())
     default, plain, comp = run(None), run(False), run(True)
     assert not jb.ExplicitLGVI(dt=1e-5).is_compensated(jnp.float64)
     assert jb.ExplicitLGVI(dt=1e-5).is_compensated(jnp.float32)
@@ -89,7 +89,7 @@ def test_compensated_chunks_chain_and_differentiate():
 
         def loss(b):
             s = eqx.tree_at(lambda s: s.field.b, sc, jnp.stack([0.0 * b, 0.0 * b, b]))
-            return jb.simulate(s, integ, t1=64 * 2e-5, checkpoint=True).tip[-1, 2]
+            return jb.simulate(s, integ, t1=64 * 2e-5, checkpoint=jb.checkpointing.RecursiveCheckpoint()).tip[-1, 2]
 
         return float(jax.grad(loss)(jnp.asarray(0.02, dtype)))
 

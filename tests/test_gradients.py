@@ -22,7 +22,7 @@ X = jnp.linspace(0, 1, N)
 INTEG = jb.ExplicitLGVI(dt=DT, check_stability=False)
 
 
-def loss(p, v0, checkpoint=False):
+def loss(p, v0, checkpoint=None):
     return design_loss(p, v0, INTEG, T1, checkpoint)
 
 
@@ -41,14 +41,14 @@ def _ei_scene(s):
     return jb.Scene(rod0.with_(K=rod0.K * s[:, None]), gravity=jnp.array([0.0, 0.0, -9.81]))
 
 
-def _ei_loss(s, checkpoint=False):
+def _ei_loss(s, checkpoint=jb.checkpointing.NoCheckpoint()):
     return jnp.sum(jb.simulate(_ei_scene(s), INTEG, t1=T1, checkpoint=checkpoint).tip[-1] * W)
 
 
 _EI_GRAD = jax.jit(jax.grad(_ei_loss))
 
 
-@pytest.mark.parametrize("checkpoint", [True, "steps"])
+@pytest.mark.parametrize("checkpoint", [jb.checkpointing.RecursiveCheckpoint(), jb.checkpointing.StepCheckpoint()])
 def test_checkpointed_gradient_equals_plain(checkpoint):
     """√-block rematerialisation (simulate's default) and per-step rematerialisation change nothing
     but memory and time (EI-profile scene: checkpointing is independent of what the scene holds)."""

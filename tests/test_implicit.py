@@ -161,10 +161,11 @@ def test_genalpha_large_steps_on_stiff_guidewire():
     print("G1 N=6 tip error at 0.5 s:", err, "explicit limit", lim, "max iterations", int(jnp.max(sol.iterations)))
     assert err < 5e-3, err  # measured 1.1e-3 ℓ (dt = 9.4e4 × the explicit limit)
     assert float(jnp.min(sol.tip[:, 2])) < -0.01  # it did bend under gravity
-    # jacobian="lagged" (block-LU factors kept across iterations and steps, refactored on slow
+    # LaggedJacobian() (block-LU factors kept across iterations and steps, refactored on slow
     # contraction) gives the same trajectory to the Newton tolerance, here where the Jacobian
     # changes most from step to step (stiff wire, large step)
-    lag = jb.simulate(scene, GeneralizedAlpha(dt, rho_inf=0.8, jacobian="lagged"), t1=T, save_every=1)
+    lag = jb.simulate(scene, GeneralizedAlpha(dt, rho_inf=0.8, jacobian=jb.newton.LaggedJacobian()), t1=T,
+                      save_every=1)
     gap = float(jnp.max(jnp.abs(lag.tip - sol.tip))) / 0.2
     print("lagged vs fresh Jacobian, max tip gap / ℓ:", gap)
     assert gap < 1e-7, gap  # measured 1–2e-8 ℓ on G1 at N = 20

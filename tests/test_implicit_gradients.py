@@ -26,8 +26,8 @@ FAMILIES = list(DESIGN_P0) + ["initial_velocity"]
 
 @pytest.fixture(scope="module")
 def derivs():
-    integ = jb.GeneralizedAlpha(DT, rho_inf=0.8, jacobian="lagged")
-    return forward_and_reverse(lambda p, v: design_loss(p, v, integ, T1, checkpoint=True))
+    integ = jb.GeneralizedAlpha(DT, rho_inf=0.8, jacobian=jb.newton.LaggedJacobian())
+    return forward_and_reverse(lambda p, v: design_loss(p, v, integ, T1, checkpoint=jb.checkpointing.RecursiveCheckpoint()))
 
 
 @pytest.mark.parametrize("family", FAMILIES)

@@ -75,7 +75,7 @@ def test_length_preserved_and_second_order(kind):
     orders = np.log2(np.array(d[:-1]) / np.array(d[1:]))
     assert np.all(np.abs(orders - 2) < 0.15), (d, orders)
     if kind == "genalpha":  # the lagged Jacobian (9×9 blocks with multipliers): same solution, same constraint
-        lag = GeneralizedAlpha(jnp.asarray(T / 80), rho_inf=jnp.asarray(0.9), jacobian="lagged")
+        lag = GeneralizedAlpha(jnp.asarray(T / 80), rho_inf=jnp.asarray(0.9), jacobian=jb.newton.LaggedJacobian())
         s, g, _, _, ok = _run(scene, lag, jnp.asarray(80))
         assert bool(ok) and float(g) < 1e-11, g
         assert float(np.linalg.norm(np.asarray(s.phi[-1]) - tips[0])) < 1e-9
@@ -120,7 +120,7 @@ def test_gradient_through_constrained_rollout_matches_fd():
 
     def loss(s):
         sc = kirchhoff(rod.with_(K=rod.K * s))
-        sol = jb.simulate(sc, GeneralizedAlpha(1e-3, rtol=1e-12), t1=0.2, checkpoint=False)
+        sol = jb.simulate(sc, GeneralizedAlpha(1e-3, rtol=1e-12), t1=0.2, checkpoint=jb.checkpointing.NoCheckpoint())
         return sol.tip[-1, 2]
 
     vg = jax.jit(jax.value_and_grad(loss))  # one compilation: the differences reuse its values

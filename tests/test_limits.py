@@ -120,7 +120,7 @@ def test_string_rollout_sag_and_waves():
     T = 10 * 2 * np.pi / w1
     n = int(np.ceil(T / dt / 10)) * 10
     sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt, check_stability=False), x0, t1=n * dt, save_every=2,
-                      checkpoint=False)
+                      checkpoint=jb.checkpointing.NoCheckpoint())
     t = np.asarray(sol.ts)
     phi = np.asarray(sol.states.phi)
     verlet = lambda w: np.arccos(1 - 0.5 * (w * dt) ** 2) / dt
@@ -344,7 +344,7 @@ def test_timoshenko_frequency_from_rollout():
     steps = int(np.ceil(T / dt_max / 4)) * 4
     dt = T / steps
     sol = jb.simulate(scene, jb.ExplicitLGVI(dt=dt, check_stability=False), x0, t1=steps * dt, save_every=4,
-                      checkpoint=False)
+                      checkpoint=jb.checkpointing.NoCheckpoint())
     wm = zero_crossing_omega(np.asarray(sol.ts), np.asarray(sol.states.phi[:, n // 2, 2]))
     rel = abs(wm / wb - 1)
     # N = 16 modal error of this mode is 1.6e-3 (test above); the time discretisation adds ≪ that

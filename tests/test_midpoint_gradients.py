@@ -1,7 +1,7 @@
 """Gradients through implicit-midpoint rollouts against central finite differences, reverse and
 forward mode, for every family of design parameters: the checks of ``test_implicit_gradients.py``
 (same scene, steps and tolerance) for the variational midpoint rule, with every step's input stored
-(``checkpoint="steps"``) and each step rematerialised at its converged Newton solution."""
+(``checkpoint=StepCheckpoint()``) and each step rematerialised at its converged Newton solution."""
 
 import pytest
 
@@ -13,7 +13,7 @@ from test_implicit_gradients import DT, FAMILIES, T1
 @pytest.fixture(scope="module")
 def derivs():
     integ = jb.ImplicitMidpoint(DT, rtol=1e-13, atol=1e-15)
-    return forward_and_reverse(lambda p, v: design_loss(p, v, integ, T1, checkpoint="steps"))
+    return forward_and_reverse(lambda p, v: design_loss(p, v, integ, T1, checkpoint=jb.checkpointing.StepCheckpoint()))
 
 
 @pytest.mark.parametrize("family", FAMILIES)

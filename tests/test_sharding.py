@@ -45,15 +45,15 @@ COMMON = textwrap.dedent("""
 
     def loss(s):  # EI profile -> weighted tip position after 200 steps
         sc = eqx.tree_at(lambda x: x.rod, scene, scene.rod.with_(K=scene.rod.K * s[:, None]))
-        return jnp.sum(jb.simulate(sc, integ, t1=T1, checkpoint=False).tip[-1] * W) / 0.05
+        return jnp.sum(jb.simulate(sc, integ, t1=T1, checkpoint=jb.checkpointing.NoCheckpoint()).tip[-1] * W) / 0.05
 
     S = (1.0 + 0.05 * jnp.arange(B))[:, None] * (1.0 + 0.3 * jnp.linspace(0, 1, N))[None]
 """)
 
 SINGLE = COMMON + textwrap.dedent("""
     assert jax.device_count() == 4, jax.devices()
-    sol = sh.batch_simulate(scenes, integ, t1=T1, ts=TS, checkpoint=False)
-    ref = jax.jit(jax.vmap(lambda s: jb.simulate(s, integ, t1=T1, ts=TS, checkpoint=False, throw=False)))(scenes)
+    sol = sh.batch_simulate(scenes, integ, t1=T1, ts=TS, checkpoint=jb.checkpointing.NoCheckpoint())
+    ref = jax.jit(jax.vmap(lambda s: jb.simulate(s, integ, t1=T1, ts=TS, checkpoint=jb.checkpointing.NoCheckpoint(), throw=False)))(scenes)
     shards = sorted({d.id for d in jax.tree.leaves(sh.ShardedMap(lambda s: s.gravity).prepare(scenes)[0])[0].devices()})
     v, g = sh.batch_value_and_grad(loss, S)
     v_ref, g_ref = jax.jit(jax.vmap(jax.value_and_grad(loss)))(S)
@@ -84,7 +84,7 @@ WORKER = textwrap.dedent("""
     glob = jax.make_array_from_process_local_data(jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")), local)
     gathered = multihost_utils.process_allgather(glob, tiled=True)
     # the sweep: 6 rollouts sharded over the 4 devices of both processes (padded to 8)
-    sol = sh.batch_simulate(scenes, integ, t1=T1, ts=TS, checkpoint=False)
+    sol = sh.batch_simulate(scenes, integ, t1=T1, ts=TS, checkpoint=jb.checkpointing.NoCheckpoint())
     json.dump({"info": info, "global_shape": list(glob.shape), "gathered": np.asarray(gathered).tolist(),
                "tip": np.asarray(sol.tip).tolist(), "R": np.asarray(sol.states.R).tolist()}, open(out, "w"))
     jax.distributed.shutdown()

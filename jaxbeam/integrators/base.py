@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from ..newton import NEWTON_SOLUTION
+from ..outcome import RESULTS
 
 __all__ = ["AbstractIntegrator", "StepStats"]
 
@@ -43,7 +44,8 @@ class AbstractIntegrator(eqx.Module):
     """Base class of all integrators (see the module docstring for the protocol)."""
 
     dt: eqx.AbstractVar[float]
-    #: Rematerialise every step inside its √-block in reverse mode (``simulate(checkpoint=True)``),
+    #: Rematerialise every step inside its √-block in reverse mode
+    #: (``simulate(checkpoint=RecursiveCheckpoint())``),
     #: keeping only the step inputs and the converged Newton solutions (``newton.NEWTON_SOLUTION``),
     #: so the recomputation is the step's linearisation, not its iterations: 1.8–3× less memory
     #: than storing the block's linearisations, as fast (``benchmarks/gradients.py``). An
@@ -52,9 +54,12 @@ class AbstractIntegrator(eqx.Module):
     #: What a step rematerialised inside a √-block keeps (``jax.ad_checkpoint.checkpoint_name``
     #: names): by default the converged Newton solutions; an integrator may add intermediate
     #: values whose recomputation costs more than their storage (the explicit step: the strain
-    #: map's logarithms, ``strain_map.STRAIN_GEOMETRY``). ``checkpoint="steps"`` keeps the
+    #: map's logarithms, ``strain_map.STRAIN_GEOMETRY``). ``StepCheckpoint()`` keeps the
     #: solutions only (it stores every step, where the extra memory did not pay).
     remat_keep: ClassVar[tuple[str, ...]] = (NEWTON_SOLUTION,)
+    #: The :class:`~jaxbeam.RESULTS` item an unconverged step stands for in ``Solution.result``
+    #: and in :func:`jaxbeam.simulate`'s error (its message carries the remedy).
+    unconverged_result: ClassVar = RESULTS.newton_unconverged
 
     def check(self, scene, state) -> None:
         """Host-side validation before a rollout; raises ``ValueError`` naming the problem."""

@@ -27,6 +27,7 @@ from .._checks import concrete, is_traced
 from ..energy import applied_forces, dissipative_forces
 from ..lie import cayley, hat, mm, mtv
 from ..newton import NEWTON_SOLUTION, newton_small
+from ..outcome import RESULTS
 from ..rod import element_strains
 from ..scene import RodState
 from ..stability import explicit_stability_limit
@@ -134,6 +135,8 @@ class ExplicitLGVI(AbstractIntegrator):
     #: rotations exp(θ/2) (3 + 9 numbers per element): its gradient ran 3–6 % faster for about
     #: 20 % more memory (N = 10, 40 and 160, same-process A/B on one core; README, Gradients).
     remat_keep: ClassVar[tuple[str, ...]] = (NEWTON_SOLUTION, STRAIN_GEOMETRY)
+    #: An unconverged step is the per-node rotation update's (Cayley) solve.
+    unconverged_result: ClassVar = RESULTS.rotation_unconverged
 
     def check(self, scene, state):
         """Validate the settings and, with ``check_stability``, the step against the stability

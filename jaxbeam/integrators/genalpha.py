@@ -36,6 +36,12 @@ import jax.numpy as jnp
 from .. import constraints as K
 from ..blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
 from ..energy import applied_forces
+from ..newton import (
+    AbstractJacobianReuse,
+    FreshJacobian,
+    LaggedJacobian,
+    as_jacobian_reuse,
+)
 from ..scene import RodState
 from . import _common as C
 from .base import AbstractIntegrator, StepStats
@@ -189,15 +195,18 @@ class GeneralizedAlpha(AbstractIntegrator):
     ("natural" | "residual") enable backtracking. ``initial_acceleration``: "filtered" (default,
     a₀ = (I + βh²M⁻¹K)⁻¹V̇₀: the resolved modes keep their consistent acceleration, the unresolved
     stiff ones do not get a step-load kick h·V̇₀ that would throw the next rotations out of Newton's
-    basin), "consistent" (a₀ = V̇₀) or "zero". ``jacobian``: "fresh" (default: assemble and factor
-    the Jacobian at every Newton iteration) or "lagged" (keep the block-LU factors from iteration to
-    iteration and from step to step, refactor only when a lagged iteration contracts by less than
-    ``theta_max``, breaks down or leaves the trust region; stop on the estimated error
+    basin), "consistent" (a₀ = V̇₀) or "zero". ``jacobian``: :class:`~jaxbeam.FreshJacobian`
+    (default: assemble and factor the Jacobian at every Newton iteration) or
+    :class:`~jaxbeam.LaggedJacobian` ``(theta_max=0.2)`` (keep the block-LU factors from iteration
+    to iteration and from step to step, refactor only when a lagged iteration contracts by less
+    than ``theta_max``, breaks down or leaves the trust region; stop on the estimated error
     θ/(1−θ)·|δ|; ``iterations`` then counts lagged iterations too, and ``max_iter`` counts each as
     ¼): 1.4–3× faster single rollouts (10× with ``Inextensible()``), same results to the
     Newton tolerance, same derivatives (the implicit-function tangent always uses the exact
     Jacobian at the solution). Under ``vmap`` every lane pays for any lane's refactorisation
-    (``lax.cond`` becomes a select), so batches are faster with "fresh". An unconverged step is
+    (``lax.cond`` becomes a select), so batches are faster with fresh Jacobians. The former
+    spellings ``jacobian="fresh"``/``"lagged"`` and ``theta_max=`` still work for one release,
+    with a ``DeprecationWarning``. An unconverged step is
     reported in :class:`StepStats` and :func:`jaxbeam.simulate` raises ``SimulationError`` naming
     the step and time (``throw=False`` returns the flagged Solution instead)."""
 
@@ -211,19 +220,22 @@ class GeneralizedAlpha(AbstractIntegrator):
     line_search: str = "natural"
     max_step: float = 0.3
     initial_acceleration: str = "filtered"
-    jacobian: str = "fresh"
-    theta_max: float = 0.2
+    jacobian: AbstractJacobianReuse | str = FreshJacobian()
+    theta_max: float | None = None  # deprecated: LaggedJacobian(theta_max=...)
+
+    def __check_init__(self):  # a bad or former spelling is answered where the integrator is built
+        as_jacobian_reuse(self.jacobian, self.theta_max, owner="GeneralizedAlpha")
+
+    @property
+    def jacobian_reuse(self) -> AbstractJacobianReuse:
+        """The Jacobian reuse policy (the former string spellings translated)."""
+        return as_jacobian_reuse(self.jacobian, self.theta_max, warn=False)
 
     def check(self, scene, state):
         if not self.dt > 0:
             raise ValueError(f"dt must be positive; got {self.dt}")
         if self.initial_acceleration not in ("filtered", "consistent", "zero"):
             raise ValueError(f"initial_acceleration must be 'filtered', 'consistent' or 'zero'; got {self.initial_acceleration!r}")
-        if self.jacobian not in ("fresh", "lagged"):
-            raise ValueError(f"jacobian must be 'fresh' or 'lagged'; got {self.jacobian!r}")
-        if not 0.0 < float(self.theta_max) < 1.0:
-            raise ValueError(f"theta_max (contraction above which a lagged Jacobian is refreshed) must lie in "
-                             f"(0, 1); got {self.theta_max}")
         if not 0.0 <= float(self.rho_inf) <= 1.0:
             raise ValueError(f"rho_inf (spectral radius at infinite frequency) must lie in [0, 1]; got {self.rho_inf}")
         if int(self.max_iter) < 1:
@@ -232,7 +244,7 @@ class GeneralizedAlpha(AbstractIntegrator):
 
     def init(self, scene, state, t):
         aux = self._init_accelerations(scene, state, t)
-        if self.jacobian == "lagged":  # block-LU factors carried from step to step (none yet)
+        if isinstance(self.jacobian_reuse, LaggedJacobian):  # block-LU factors carried from step to step (none yet)
             b = 9 if scene.constraint is not None else 6
             aux = aux + (C.empty_factors(state.phi.shape[0], b, state.phi.dtype),)
         return aux
@@ -260,7 +272,8 @@ class GeneralizedAlpha(AbstractIntegrator):
         coef = genalpha_parameters(self.rho_inf)
         am, af, g, b = coef
         constrained = scene.constraint is not None
-        lagged = self.jacobian == "lagged"
+        reuse = self.jacobian_reuse
+        lagged = isinstance(reuse, LaggedJacobian)
         jac = aux[-1] if lagged else None
         if lagged:
             aux = aux[:-1]
@@ -286,7 +299,7 @@ class GeneralizedAlpha(AbstractIntegrator):
             _residual_constrained if constrained else _residual, args[-1], args, w, rtol=self.rtol,
             atol=self.atol, max_iter=self.max_iter, ls_steps=self.ls_steps, lin_rtol=self.lin_rtol,
             natural=self.line_search == "natural", max_step=self.max_step, fallback=guess(h * V_n),
-            accept=_principal, jacobian=jac, theta_max=self.theta_max,
+            accept=_principal, jacobian=jac, theta_max=reuse.theta_max if lagged else 0.2,
         )
         dq, ns = out[0], out[1]
         tail = ((out[2], ns.converged),) if lagged else ()

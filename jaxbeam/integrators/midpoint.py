@@ -29,7 +29,13 @@ import jax.numpy as jnp
 from .. import constraints as K
 from ..energy import load_forces, potential_energy
 from ..lie import mtm, mtv, mv
-from ..newton import newton_block
+from ..newton import (
+    AbstractJacobianReuse,
+    FreshJacobian,
+    LaggedJacobian,
+    as_jacobian_reuse,
+    newton_block,
+)
 from ..rod import element_strains
 from ..scene import RodState
 from ..strain_map import strain_geometry
@@ -147,18 +153,51 @@ def _residual_constrained(delta, base, args):
     return K.pack_rows(r, g, delta, off)
 
 
+def _increment_residual(x, args):
+    """The step residual as a function of the increment ``x`` itself (the unknown of the
+    increment Newton of :func:`jaxbeam.integrators._common.newton_increment`); constrained rows
+    ``x − target`` in the units of the increment test."""
+    scene, target = args[0], args[4]
+    return (_residual_constrained if scene.constraint is not None else _residual)(x - target, target, args[:4])
+
+
+def _unit_weights(rod, b):
+    """Units of the increment test: translations in rod lengths, rotations in radians (and the
+    scaled multipliers of a constrained rod in units of one)."""
+    return jnp.concatenate([jnp.full((3,), 1.0 / rod.length), jnp.ones((b - 3,), rod.h.dtype)])
+
+
 class ImplicitMidpoint(AbstractIntegrator):
     """Variational midpoint integrator with time step ``dt`` (see the module docstring).
 
     Newton settings as in :class:`GeneralizedAlpha`: ``rtol``/``atol`` on the dimensionless
     residual (momentum balance scaled to increments in units of ℓ and radians, divided by the
-    round-off amplification ``1 + h²ω_e²/4``), ``max_iter``, ``ls_steps``."""
+    round-off amplification ``1 + h²ω_e²/4``), ``max_iter``, ``ls_steps``.
+
+    ``jacobian``: :class:`~jaxbeam.FreshJacobian` (default: Newton's method, assembling and
+    factoring the Jacobian at every iteration, stopping on the residual) or
+    :class:`~jaxbeam.LaggedJacobian` (the simplified Newton of :class:`GeneralizedAlpha`: the
+    block-LU factors are kept from iteration to iteration and from step to step and refactored
+    only when a lagged iteration contracts by less than ``theta_max``; it stops on the size of
+    the Newton correction, ``max|δ| ≤ atol + rtol·max|Δq|`` in units of ℓ and rad, as
+    :class:`GeneralizedAlpha` does). Both converge to the same step to the Newton tolerance and
+    give the same derivatives (implicit-function tangent with the exact Jacobian at the
+    solution)."""
 
     dt: float
     rtol: float = 1e-10
     atol: float = 1e-12
     max_iter: int = 25
     ls_steps: int = 8
+    jacobian: AbstractJacobianReuse | str = FreshJacobian()
+
+    def __check_init__(self):
+        as_jacobian_reuse(self.jacobian, owner="ImplicitMidpoint")
+
+    @property
+    def jacobian_reuse(self) -> AbstractJacobianReuse:
+        """The Jacobian reuse policy (the former string spellings translated)."""
+        return as_jacobian_reuse(self.jacobian, warn=False)
 
     def check(self, scene, state):
         if not self.dt > 0:
@@ -168,6 +207,9 @@ class ImplicitMidpoint(AbstractIntegrator):
         K.check_constraint(scene, state)
 
     def init(self, scene, state, t):
+        if isinstance(self.jacobian_reuse, LaggedJacobian):  # block-LU factors carried from step to step
+            b = 9 if scene.constraint is not None else 6
+            return (C.empty_factors(state.phi.shape[0], b, state.phi.dtype),)
         return ()
 
     def step(self, scene, state, aux, t, reference):
@@ -182,11 +224,20 @@ class ImplicitMidpoint(AbstractIntegrator):
         constrained = scene.constraint is not None
         if constrained:
             guess = K.pack(guess, jnp.zeros((rod.n_elements, 3), dtype), K.offset(scene))
-        dq, ns = newton_block(
-            _residual_constrained if constrained else _residual, C.retract_linear, guess, args,
-            jnp.zeros_like(guess), rtol=self.rtol, atol=self.atol, max_iter=self.max_iter,
-            ls_steps=self.ls_steps,
-        )
+        reuse = self.jacobian_reuse
+        if isinstance(reuse, LaggedJacobian):
+            w = jnp.broadcast_to(_unit_weights(rod, guess.shape[-1]), guess.shape)
+            dq, ns, factors = C.newton_increment(
+                _increment_residual, guess, args + (guess,), w, rtol=self.rtol, atol=self.atol,
+                max_iter=self.max_iter, ls_steps=self.ls_steps, jacobian=aux[0], theta_max=reuse.theta_max,
+            )
+            aux = ((factors, ns.converged),)
+        else:
+            dq, ns = newton_block(
+                _residual_constrained if constrained else _residual, C.retract_linear, guess, args,
+                jnp.zeros_like(guess), rtol=self.rtol, atol=self.atol, max_iter=self.max_iter,
+                ls_steps=self.ls_steps,
+            )
         if constrained:
             dq = dq[:, :6]
         phi1, R1 = C.configuration(state, dq)
@@ -201,4 +252,4 @@ class ImplicitMidpoint(AbstractIntegrator):
             v1, w1 = K.project_velocity(scene, new.phi, new.R, new.v, new.omega)
             new = RodState(new.phi, new.R, v1, w1)
         stats = StepStats(ns.iterations.astype(jnp.int32), ns.residual, ns.converged)
-        return new, (), stats
+        return new, aux, stats
