@@ -56,7 +56,7 @@ import numpy as np
 
 from ._checks import check_nonnegative, check_positive, concrete
 from .lie import mtv, mv
-from .obstacles import AbstractObstacle, _norm
+from .obstacles import AbstractObstacle, _safe_unit
 
 __all__ = [
     "Contact",
@@ -202,20 +202,20 @@ def friction_forces(contact, rod, phi, R, v, omega, t):
     r = contact.element_radius(phi.shape[0] - 1)
     ws = mv(R, omega)  # spatial angular velocities
     chord = phi[1:] - phi[:-1]
-    e = chord / jnp.maximum(_norm(chord), jnp.finfo(dtype).tiny)[:, None]
+    e = _safe_unit(chord)
     mu_a, mu_t, vs = (jnp.asarray(fr.axial, dtype), jnp.asarray(fr.transverse, dtype),
                       jnp.asarray(fr.stick_velocity, dtype))
 
     def point(o, pa, pb, va, vb, wa, wb, ej, rj, sg):
         x = (1 - sg) * pa + sg * pb
         d, n = jax.value_and_grad(o.distance)(x, t)
-        n = n / jnp.maximum(_norm(n), jnp.finfo(dtype).tiny)
+        n = _safe_unit(n)  # zero on a lumen's axis (no contact there)
         fn = _penalty_force(rj - d, contact.stiffness, contact.width)
         c = -rj * n  # surface point relative to the centreline
         vc = (1 - sg) * va + sg * vb + jnp.cross((1 - sg) * wa + sg * wb, c) - o.velocity(x + c, t)
         vt = vc - jnp.dot(vc, n) * n
         a = ej - jnp.dot(ej, n) * n
-        a = a / jnp.maximum(_norm(a), jnp.finfo(dtype).tiny)
+        a = _safe_unit(a)
         va_ = jnp.dot(vt, a)
         vp = vt - va_ * a
         F = -fn * (mu_a * va_ / jnp.sqrt(va_ * va_ + vs * vs) * a + mu_t * vp / jnp.sqrt(jnp.sum(vp * vp) + vs * vs))

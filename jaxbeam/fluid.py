@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from ._checks import check_nonnegative, check_positive
-from .obstacles import _norm
+from .obstacles import _norm, _safe_unit
 
 __all__ = ["Fluid", "fluid_drag_forces", "buoyancy_energy", "buoyancy_forces", "slender_body_coefficients",
            "BLOOD_DENSITY", "BLOOD_VISCOSITY"]
@@ -118,7 +118,7 @@ def fluid_drag_forces(fluid, rod, phi, v, t):
         tt = jnp.asarray(t, dtype)
         w = w - jax.vmap(lambda x: jnp.asarray(fluid.flow(x, tt), dtype))(xm)
     chord = phi[1:] - phi[:-1]
-    e = chord / jnp.maximum(_norm(chord), jnp.finfo(dtype).tiny)[:, None]
+    e = _safe_unit(chord)
     wt = jnp.sum(w * e, -1, keepdims=True) * e
     wn = w - wt
     f = -ct * wt - cn * wn

@@ -55,6 +55,14 @@ def _norm(v):
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
 
 
+def _safe_unit(v):
+    """``v/|v|``, and 0 with a zero derivative at ``v = 0`` (double ``where``: a guard such as
+    ``v/max(|v|, tiny)`` gives NaN derivatives there, since ``tiny²`` underflows)."""
+    n = _norm(v)[..., None]
+    pos = n > 0
+    return jnp.where(pos, v / jnp.where(pos, n, 1.0), 0.0)
+
+
 def smooth_min(a, b, k):
     """C² polynomial smooth minimum of width ``k`` ≥ 0: ``min(a, b) − k h³/6``,
     ``h = max(k − |a − b|, 0)/k``; equal to ``min`` where ``|a − b| ≥ k`` (``k = 0``: exact)."""
@@ -90,7 +98,8 @@ def _unit(name, x):
 def _segment(x, a, b):
     """Closest-point parameter ``s`` ∈ [0, 1] on the segment ``a → b`` and the distance."""
     ab = b - a
-    s = jnp.clip(jnp.dot(x - a, ab) / jnp.maximum(jnp.dot(ab, ab), jnp.finfo(ab.dtype).tiny), 0.0, 1.0)
+    L2 = jnp.dot(ab, ab)
+    s = jnp.clip(jnp.dot(x - a, ab) / jnp.where(L2 > 0, L2, 1.0), 0.0, 1.0)
     return s, _norm(x - (a + s * ab))
 
 

@@ -178,6 +178,21 @@ def test_friction_force_and_spin_torque_on_a_floor():
     assert float(jnp.sum(f * v) + jnp.sum(tau * w)) < 0
 
 
+def test_friction_derivatives_finite_on_a_lumen_axis():
+    """A rod on a tube's axis (where the distance has no gradient): the friction forces and their
+    derivatives along the configuration and the velocities, which a Newton Jacobian takes, are
+    finite."""
+    from jaxbeam.contact import friction_forces
+
+    rod = rod_of(4)
+    c = Contact((Tube((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 3e-3),), R_ROD, 1e4, 1e-5, friction=Friction(0.1, 0.1))
+    v = 1e-3 * jax.random.normal(jax.random.PRNGKey(2), rod.rest_phi.shape)
+    fn = lambda p, u: friction_forces(c, rod, p, rod.rest_R, u, u, 0.0)
+    for u0 in (0 * v, v):
+        out, tan = jax.jvp(fn, (rod.rest_phi, u0), (v, v))
+        assert all(np.all(np.isfinite(x)) for x in (*out, *tan))
+
+
 def _fixed_step_rollout(scene, x0):
     """``n`` generalized-α steps of a traced size ``dt``: one compilation for every step size."""
     @jax.jit
