@@ -73,7 +73,8 @@ class CurrentLimits(eqx.Module):
         if self.resistance is None:
             return jnp.ones(I.shape[:-1] + (1,), I.dtype)
         P = jnp.sum(self.resistance * I * I, -1, keepdims=True)
-        return jnp.minimum(1.0, jnp.sqrt(self.max_power / jnp.maximum(P, jnp.finfo(I.dtype).tiny)))
+        over = P > self.max_power  # (the unused branch sees a safe P: no inf·0 in the gradient)
+        return jnp.where(over, jnp.sqrt(self.max_power / jnp.where(over, P, self.max_power)), 1.0)
 
     def from_unconstrained(self, z):
         """Feasible currents from unconstrained ``z`` (…, n): ``I = I_max tanh(z)``, then scaled

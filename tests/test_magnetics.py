@@ -354,8 +354,9 @@ def test_bounds_maps():
     np.testing.assert_allclose(lim.from_unconstrained(lim.to_unconstrained(small)), small, rtol=1e-12)
     with pytest.raises(ValueError, match="coil 1"):
         lim.check(jnp.array([0.0, 6.0, 0.0]))
-    g = jax.grad(lambda z: jnp.sum(lim.from_unconstrained(z) ** 2))(Z[0])
-    assert np.all(np.isfinite(g))
+    for z in (Z[0], jnp.zeros(3)):  # also at zero current (zero power)
+        g = jax.grad(lambda z: jnp.sum(lim.from_unconstrained(z) * jnp.array([1.0, 2.0, 3.0])))(z)
+        assert np.all(np.isfinite(g)) and np.all(g != 0)
     A = 1e-6
     mu = bounds.bounded_magnetisation(jnp.asarray(RNG.normal(size=(50, 3)) * 5), A, 0.1)
     assert np.all(np.linalg.norm(mu, axis=1) < 0.1 / MU0 * A)
