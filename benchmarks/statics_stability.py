@@ -11,8 +11,9 @@ Cases:
 * ``kirchhoff``: the P1 rod as an inextensible (Kirchhoff) rod, ``constraint=Inextensible()``,
   N = 50, under its own weight, one solve.
 
-Each record is timed from a cleared compilation cache: ``compile_s`` is the first call's time less
-the best later call (``run_s``, the best of several calls: the "second call" a user sees). The
+Each record's first call runs from a cleared compilation cache: ``compile_s`` is its time less
+``run_s``, the best of later calls (the "second call" a user sees), timed interleaved with the
+other setting of the pair so that load drift on a shared machine cancels in their ratio. The
 records also carry the reached ``stability`` value, convergence and Newton iterations, so that
 versions of the code can be compared on the same answers; ``--label`` tags the records (e.g.
 ``before`` / ``after`` a change) and replaces earlier records with the same label and case in the
@@ -38,7 +39,7 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-import jaxbeam as jb  # noqa: E402
+import jaxbeam as jb
 
 RESULTS = Path(__file__).resolve().parent / "results"
 CASES = ("P1", "P2_sweep", "follower", "kirchhoff")
@@ -47,18 +48,27 @@ _NOTHROW = ({"throw": False} if "throw" in inspect.signature(jb.solve_static).pa
             else {"raise_on_failure": False})
 
 
-def _time(fn, repeat):
-    """``(compile_s, run_s, out)``: the first call from a cleared cache, then the best of ``repeat``."""
-    jax.clear_caches()
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(repeat if first < 5.0 else 1):
+def _time_pair(fns, repeat):
+    """``[(compile_s, run_s, out), ...]`` for the programs ``fns`` (the same solve with and without
+    stability): each first call from a cleared cache (``compile_s`` = that call less the best
+    run), then the calls interleaved — f, g, f, g, … — keeping each one's best (``run_s``), so that
+    load drift on a shared machine moves both alike and their ratio holds. A first call over 5 s
+    gets one timed call."""
+    firsts = []
+    for fn in fns:
+        jax.clear_caches()
         t0 = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t0)
-    return max(first - best, 0.0), best, out
+        jax.block_until_ready(fn())
+        firsts.append(time.perf_counter() - t0)
+    for fn in fns:  # compile again whatever the cleared cache dropped
+        jax.block_until_ready(fn())
+    best, outs = [np.inf] * len(fns), [None] * len(fns)
+    for _ in range(repeat if max(firsts) < 5.0 else 1):
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            outs[k] = jax.block_until_ready(fn())
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return [(max(f - b, 0.0), b, o) for f, b, o in zip(firsts, best, outs)]
 
 
 def p1_scene(n):
@@ -82,46 +92,44 @@ def follower_scene(n):
 
 def record(case, n, batch, stability, compile_s, run_s, res):
     stab = np.asarray(res.stability)
-    return dict(case=case, n_elements=n, batch=batch, stability=bool(stability), compile_s=round(compile_s, 4),
-                run_s=round(run_s, 5), converged=int(np.sum(np.asarray(res.converged))),
-                iterations=int(np.max(np.asarray(res.iterations))),
-                stability_value=[None if np.isnan(v) else float(v) for v in np.atleast_1d(stab)])
+    return {"case": case, "n_elements": n, "batch": batch, "stability": bool(stability),
+            "compile_s": round(compile_s, 4), "run_s": round(run_s, 5),
+            "converged": int(np.sum(np.asarray(res.converged))), "iterations": int(np.max(np.asarray(res.iterations))),
+            "stability_value": [None if np.isnan(v) else float(v) for v in np.atleast_1d(stab)]}
 
 
 def run(quick, cases):
-    repeat = 2 if quick else 5
+    repeat = 3 if quick else 7
     recs = []
-    n = 16
-    sc = p1_scene(n)
-    for stab in (True, False) if "P1" in cases else ():
-        c, r, res = _time(lambda: jb.solve_static(sc, stability=stab, **_NOTHROW), repeat)
-        recs.append(record("P1", n, 1, stab, c, r, res))
-        print(recs[-1], flush=True)
 
-    scene, fields = p2_sweep_scenes(n)
-    for stab in (True, False) if "P2_sweep" in cases else ():
-        @jax.jit
-        def sweep(fields):
-            return jax.vmap(lambda b: jb.solve_static(dataclasses.replace(scene, field=jb.UniformField(b)),
-                                                      stability=stab, **_NOTHROW))(fields)
+    def pair(case, n, batch, make, rep=repeat):
+        for stab, (c, r, res) in zip((True, False), _time_pair([make(True), make(False)], rep)):
+            recs.append(record(case, n, batch, stab, c, r, res))
+            print(recs[-1], flush=True)
 
-        c, r, res = _time(lambda: sweep(fields), repeat)
-        recs.append(record("P2_sweep", n, int(fields.shape[0]), stab, c, r, res))
-        print(recs[-1], flush=True)
+    if "P1" in cases:
+        sc = p1_scene(16)
+        pair("P1", 16, 1, lambda stab: lambda: jb.solve_static(sc, stability=stab, **_NOTHROW))
+    if "P2_sweep" in cases:
+        scene, fields = p2_sweep_scenes(16)
 
-    n = 200
-    sc = follower_scene(n)
-    for stab in (False, True) if "follower" in cases else ():
-        c, r, res = _time(lambda: jb.solve_static(sc, stability=stab, **_NOTHROW), 1 if quick else 3)
-        recs.append(record("follower", n, 1, stab, c, r, res))
-        print(recs[-1], flush=True)
+        def make(stab):
+            @jax.jit
+            def sweep(fields):
+                return jax.vmap(lambda b: jb.solve_static(dataclasses.replace(scene, field=jb.UniformField(b)),
+                                                          stability=stab, **_NOTHROW))(fields)
 
-    n = 50
-    sc = dataclasses.replace(p1_scene(n), constraint=jb.Inextensible())
-    for stab in (False, True) if "kirchhoff" in cases else ():
-        c, r, res = _time(lambda: jb.solve_static(sc, stability=stab, **_NOTHROW), 1 if quick else 3)
-        recs.append(record("kirchhoff", n, 1, stab, c, r, res))
-        print(recs[-1], flush=True)
+            return lambda: sweep(fields)
+
+        pair("P2_sweep", 16, int(fields.shape[0]), make)
+    if "follower" in cases:
+        sc_f = follower_scene(200)
+        pair("follower", 200, 1, lambda stab: lambda: jb.solve_static(sc_f, stability=stab, **_NOTHROW),
+             2 if quick else 3)
+    if "kirchhoff" in cases:
+        sc_k = dataclasses.replace(p1_scene(50), constraint=jb.Inextensible())
+        pair("kirchhoff", 50, 1, lambda stab: lambda: jb.solve_static(sc_k, stability=stab, **_NOTHROW),
+             2 if quick else 3)
     return recs
 
 

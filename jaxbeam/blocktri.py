@@ -26,9 +26,9 @@ from jax.scipy.linalg import lu_factor, lu_solve
 
 __all__ = [
     "BlockTridiagonal",
-    "block_tridiagonal_solve",
     "assemble_block_tridiagonal",
     "block_inertia",
+    "block_tridiagonal_solve",
 ]
 
 _HI = lax.Precision.HIGHEST  # avoid TF32/bf16 passes for float32 on accelerators
@@ -119,7 +119,7 @@ class BlockTridiagonal(eqx.Module):
         m = m.at[i[:-1], :, i[1:], :].set(self.upper)
         return m.reshape(n * b, n * b)
 
-    def transpose(self) -> "BlockTridiagonal":
+    def transpose(self) -> BlockTridiagonal:
         """Return the block-tridiagonal matrix ``A^T``."""
         return BlockTridiagonal(
             lower=_mT(self.upper), diag=_mT(self.diag), upper=_mT(self.lower)
@@ -130,7 +130,7 @@ class BlockTridiagonal(eqx.Module):
         return block_tridiagonal_solve(self, rhs, rtol=rtol)
 
     @classmethod
-    def from_dense(cls, M: jax.Array, block_size: int) -> "BlockTridiagonal":
+    def from_dense(cls, M: jax.Array, block_size: int) -> BlockTridiagonal:
         """Take the tridiagonal blocks of a dense ``(n*b, n*b)`` matrix (rest ignored)."""
         M = jnp.asarray(M)
         b = int(block_size)

@@ -460,7 +460,8 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
     load-controlled solve at ``target``; with ``record = K > 1`` (arc-length only), K recorded
     points or until ``λ`` leaves ``bounds``. ``arclength`` (traced bool) overrides the option.
     ``symmetric``: the problem is conservative (the stability index is then the inertia).
-    ``layout``: the unknowns (``b`` per node; ``zw`` (b,) their weights). Returns a dict: ``base``, ``lam``, ``J`` (at ``base``),
+    ``layout``: the unknowns (``b`` per node; ``zw`` (b,) their weights). Returns a dict: ``base``,
+    ``lam``, ``J`` and its stability ``index`` (at ``base``),
     ``res``, ``ok``, counters, ``crit`` and the recorded ``path``; on failure the last accepted
     point."""
     pA, pB = args0
@@ -642,8 +643,9 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
 
     c = jax.lax.while_loop(lambda c: ~c["done"] & (c["evals"] < max_evals), body, c0)
     ok = c["done"] & ~c["failed"] & (c["accepted"] >= 0) & jnp.asarray(active)
-    return dict(base=c["start"], lam=c["lam_s"], J=c["J_s"], res=c["res_s"], ok=ok, evals=c["evals"],
-                accepted=jnp.maximum(c["accepted"], 0), crit=c["crit"], path=c["path"], failed=c["failed"])
+    return dict(base=c["start"], lam=c["lam_s"], J=c["J_s"], index=c["index_s"], res=c["res_s"], ok=ok,
+                evals=c["evals"], accepted=jnp.maximum(c["accepted"], 0), crit=c["crit"], path=c["path"],
+                failed=c["failed"])
 
 
 # --------------------------------------------------------------------------- IFT attachment
@@ -727,7 +729,7 @@ def _stability_dense(scene, J, layout=_LAYOUTS["3d"]):
 
 
 _RITZ = 6  # subspace size of the iterative stability analysis (a round rod's bending pair, torsion, three more)
-_RITZ_ITERS = 10  # shift-invert subspace iterations
+_RITZ_ITERS = (6, 10)  # shift-invert subspace iterations: symmetric (Ritz values converge twice as fast), not
 
 
 def _ritz_eig_host(H):
@@ -741,11 +743,11 @@ def _ritz_eig_host(H):
     return lam.astype(H.dtype), v.astype(H.dtype)
 
 
-def _lowest_mode(S, shift_w, mask, conservative, offset=0):
+def _lowest_mode(S, shift_w, mask, conservative, offset=0, index=None):
     """Smallest eigenvalue (smallest real part for a non-symmetric ``S``) of the block-tridiagonal
     operator ``S`` on the dofs ``mask`` (N+1, b) and its eigenvector (unit 2-norm, zero off
     ``mask``), in O(N), by shift-invert subspace iteration (``_RITZ`` vectors, ``_RITZ_ITERS``
-    iterations, Rayleigh–Ritz).
+    iterations, Rayleigh–Ritz). ``index``: the inertia of ``S`` if known (saves a factorisation).
 
     Symmetric ``S`` (``conservative``): the number of eigenvalues below ``σ`` is the inertia of
     ``S − σ·diag(shift_w)`` less ``offset`` (the negative-pivot count of its block factorisation;
@@ -773,11 +775,12 @@ def _lowest_mode(S, shift_w, mask, conservative, offset=0):
         i0 = jnp.zeros((), jnp.int32)
 
         def grow(c):  # lo ← 4 lo until no eigenvalue lies below it; hi keeps the last lo with one
-            lo, hi, j, _ = c
+            lo, _, j, _ = c
             lo2 = jnp.where(j == 0, -one, 4 * lo)
             return lo2, lo, j + 1, count(lo2)
 
-        lo, hi, _, _ = jax.lax.while_loop(lambda c: (c[3] > 0) & (c[2] < 40), grow, (zero, zero, i0, count(zero)))
+        n0 = count(zero) if index is None else jnp.asarray(index, jnp.int32) - offset
+        lo, hi, _, _ = jax.lax.while_loop(lambda c: (c[3] > 0) & (c[2] < 40), grow, (zero, zero, i0, n0))
 
         def bisect(c):
             lo, hi, k = c
@@ -795,7 +798,7 @@ def _lowest_mode(S, shift_w, mask, conservative, offset=0):
         return jnp.linalg.qr((fr * Y).reshape(n1 * nb, _RITZ))[0].reshape(n1, nb, _RITZ)
 
     X0 = jnp.asarray(np.random.default_rng(0).standard_normal((n1, nb, _RITZ)), dtype)
-    X = jax.lax.fori_loop(0, _RITZ_ITERS, lambda _, X: orth(_substitute(fac, X)), orth(X0))
+    X = jax.lax.fori_loop(0, _RITZ_ITERS[0 if conservative else 1], lambda _, X: orth(_substitute(fac, X)), orth(X0))
     H = jnp.einsum("nbi,nbj->ij", X, fr * S.matvec(X), precision=jax.lax.Precision.HIGHEST)
     if conservative:
         th, Y = jnp.linalg.eigh(0.5 * (H + H.T))
@@ -807,28 +810,38 @@ def _lowest_mode(S, shift_w, mask, conservative, offset=0):
     return lam, jnp.einsum("nbi,i->nb", X, y)
 
 
-def _stability_iterative(scene, J, layout=_LAYOUTS["3d"]):
+def _stability_iterative(scene, J, layout=_LAYOUTS["3d"], index=None):
     """:func:`_stability_from_jacobian` in O(N): :func:`_lowest_mode` of the block-tridiagonal
     ``Ks = W^-½ J C W^-½`` (constrained dofs decoupled with a positive diagonal)."""
     free, col, sw = _stiffness_scales(scene, J, layout)
     r, c = 1 / sw, col / sw
     Ks = BlockTridiagonal(r[1:, :, None] * J.lower * c[:-1, None, :], r[:, :, None] * J.diag * c[:, None, :],
                           r[:-1, :, None] * J.upper * c[1:, None, :])
-    lam, v = _lowest_mode(Ks, free, free, _conservative(scene))
+    lam, v = _lowest_mode(Ks, free, free, _conservative(scene), index=index)
     v = v / sw
     i = jnp.argmax(jnp.abs(v))
     return lam, v / v.reshape(-1)[i]
 
 
-def _stability_from_jacobian(scene, J, layout=_LAYOUTS["3d"], dense=False):
+def _stability_from_jacobian(scene, J, layout=_LAYOUTS["3d"], dense=False, index=None):
     """``(stability, critical mode (N+1, b) in z units, unit max-norm)`` from the scaled residual's
     Jacobian ``J`` at an equilibrium: the smallest eigenvalue (of the symmetric part; the smallest
     real part for non-conservative loads) of the dimensionless stiffness ``∂r/∂z`` on the free
     dofs, per unit length (``Ks = W^-½ K W^-½`` with ``W`` the nodal Voronoi weights over ℓ), so
     that it approximates that of the continuum operator and does not scale with N. ``dense``
     (static): by a dense eigendecomposition (:func:`_stability_dense`) instead of the O(N)
-    subspace iteration (:func:`_stability_iterative`)."""
-    return (_stability_dense if dense else _stability_iterative)(scene, J, layout)
+    subspace iteration (:func:`_stability_iterative`); ``index``: the continuation's stability
+    index at ``J`` (the inertia, for conservative loads), if known."""
+    if dense:
+        return _stability_dense(scene, J, layout)
+    return _stability_iterative(scene, J, layout, index if _conservative(scene) else None)
+
+
+def _lazy(pred, fn, default):
+    """``fn()`` where ``pred`` holds, else ``default``, as a while loop of at most one pass: unlike
+    ``lax.cond``, which ``vmap`` turns into a select that runs ``fn`` for every lane, it runs
+    ``fn`` only if some lane needs it (for all lanes then, keeping ``default`` where not)."""
+    return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn()), (pred, default))[1]
 
 
 # --------------------------------------------------------------------------- solve core
@@ -840,8 +853,8 @@ def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=_LAYOUTS["3d"],
     with an imperfection along the critical mode; the imperfection removed) are a ``lax.scan``.
     ``layout``: the unknowns (:class:`_Layout`); ``dense`` (static): the stability by a dense
     eigendecomposition. The stability (and with ``branch="stable"`` the critical mode) of a phase
-    is computed under a ``lax.cond`` only where it is used; under ``vmap`` the cond runs for every
-    lane and phase, which the O(N) default keeps cheap."""
+    is computed only where it is used (:func:`_lazy`: under ``vmap`` once per solve, not once per
+    phase and lane)."""
     residual, scene_of = _make_residual(static, t, layout)
     sg = jax.lax.stop_gradient
     dtype = phi0.dtype
@@ -868,8 +881,8 @@ def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=_LAYOUTS["3d"],
         o = _continuation(residual, start, (pa, pb), lam0, 1.0, tol, opts, zw, symmetric=_conservative(sceneB),
                           active=active, arclength=opts.arclength & (i != 2), layout=layout)
         want = active & (opts.stability | (opts.switch & (i == 0)))
-        st, v = jax.lax.cond(want, lambda: _stability_from_jacobian(scene_of((pa, pb, o["lam"])), o["J"], layout,
-                                                                    dense), lambda: (nan, z6))
+        st, v = _lazy(want, lambda: _stability_from_jacobian(scene_of((pa, pb, o["lam"])), o["J"], layout, dense,
+                                                             o["index"]), (nan, z6))
         g = jnp.where(i == 0, sg(opts.imperfection * v * w[:, None] * free), g)
         need = jnp.where(i == 0, opts.switch & o["ok"] & (st < 0), need)
         return (o["base"], g, need, o["ok"]), (o, st)
