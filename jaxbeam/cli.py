@@ -308,9 +308,9 @@ def scene_info(spec) -> dict:
     if (T1 is None or T1 / est.dt_max <= 2e4) and not (damping_cut and T1 is not None):
         out["suggest"] = ("explicit_lgvi", _nice(0.5 * est.dt_max))
     else:
-        from .scenefile import _integrator_class
+        from .scenefile import integrator_class
 
-        kind = next((k for k in ("generalized_alpha", "implicit_midpoint") if _integrator_class(k) is not None), "generalized_alpha")
+        kind = next((k for k in ("generalized_alpha", "implicit_midpoint") if integrator_class(k) is not None), "generalized_alpha")
         out["suggest"] = (kind, _nice(T1 / 100))
     return out
 
@@ -337,9 +337,9 @@ def cmd_info(args):
           + "). "
           "Generalized-α (integrator.kind = \"generalized_alpha\") is unconditionally stable and damps those "
           "modes itself: its step is set by the motion you want to resolve.")
-    from .scenefile import _integrator_class
+    from .scenefile import integrator_class
 
-    avail = "" if _integrator_class(i["integrator"]) is not None else "  [not available in this installation]"
+    avail = "" if integrator_class(i["integrator"]) is not None else "  [not available in this installation]"
     p(f"  scene integrator: {i['integrator']}{avail} dt = {i['dt']:.3g} s → {int(round(i['t_end'] / i['dt']))} steps to t_end = {i['t_end']:.4g} s"
       + ("  [above the explicit limit!]" if i["integrator"] == "explicit_lgvi" and i["dt"] > i["dt_max"] else ""))
     p(f"  suggested: integrator.kind = \"{i['suggest'][0]}\", dt = {i['suggest'][1]:.3g} s")

@@ -94,15 +94,15 @@ def skew(X):
     return 0.5 * (X - jnp.swapaxes(X, -1, -2))
 
 
-def _small(dtype):
-    # threshold on t² below which Taylor series are used; series truncated at t^4 error ~ t^6
+def small_angle_threshold(dtype):
+    """Threshold on t² below which the maps use Taylor series (truncated at t⁴: error ~ t⁶ ≈ eps²)."""
     eps = jnp.finfo(dtype).eps
     return float(eps) ** (1.0 / 3.0)
 
 
-def _coeffs(t2):
+def exp_coefficients(t2):
     """a = sin t / t, b = (1 − cos t)/t², c = (t − sin t)/t³ as smooth functions of t²."""
-    small = t2 < _small(t2.dtype)
+    small = t2 < small_angle_threshold(t2.dtype)
     t2s = jnp.where(small, jnp.ones_like(t2), t2)
     t = jnp.sqrt(t2s)
     a = jnp.where(small, 1 - t2 / 6 + t2 * t2 / 120, jnp.sin(t) / t)
@@ -113,7 +113,7 @@ def _coeffs(t2):
 
 def _exp_impl(theta):
     t2 = jnp.dot(theta, theta)
-    a, b, _ = _coeffs(t2)
+    a, b, _ = exp_coefficients(t2)
     W = hat(theta)
     return jnp.eye(3, dtype=theta.dtype) + a * W + b * mm(W, W)
 
@@ -122,7 +122,7 @@ def dexp_r(theta):
     """Right Jacobian of exp: ``exp(θ + d) ≈ exp(θ) exp(hat(dexp_r(θ) d))``."""
     theta = jnp.asarray(theta)
     t2 = jnp.dot(theta, theta)
-    _, b, c = _coeffs(t2)
+    _, b, c = exp_coefficients(t2)
     W = hat(theta)
     return jnp.eye(3, dtype=theta.dtype) - b * W + c * mm(W, W)
 
@@ -132,9 +132,9 @@ def dexp_l(theta):
     return dexp_r(-jnp.asarray(theta))
 
 
-def _inv_coeff(t2):
+def dexp_inv_coefficient(t2):
     """d = 1/t² − (1 + cos t)/(2 t sin t); finite on [0, π] (→ 1/12 at 0, 1/π² at π)."""
-    small = t2 < _small(t2.dtype)
+    small = t2 < small_angle_threshold(t2.dtype)
     t2s = jnp.where(small, jnp.ones_like(t2), t2)
     t = jnp.sqrt(t2s)
     # (1 + cos t)/(2 sin t) = cot(t/2)/2, written with half angles to stay accurate near π
@@ -148,7 +148,7 @@ def dexp_r_inv(theta):
     theta = jnp.asarray(theta)
     t2 = jnp.dot(theta, theta)
     W = hat(theta)
-    return jnp.eye(3, dtype=theta.dtype) + 0.5 * W + _inv_coeff(t2) * mm(W, W)
+    return jnp.eye(3, dtype=theta.dtype) + 0.5 * W + dexp_inv_coefficient(t2) * mm(W, W)
 
 
 def dexp_l_inv(theta):
@@ -200,7 +200,7 @@ def _log_impl(R):
     q = quaternion_from_rotation(R)
     w, v = q[0], q[1:]
     s2 = jnp.dot(v, v)
-    small = s2 < _small(R.dtype) ** 2
+    small = s2 < small_angle_threshold(R.dtype) ** 2
     s = jnp.sqrt(jnp.where(small, jnp.ones_like(s2), s2))
     # theta = 2 atan2(s, w) v / s ; series 2/w (1 - s²/(3w²)) for small s
     factor = jnp.where(small, 2.0 / w * (1 - s2 / (3 * w * w)), 2 * jnp.arctan2(s, w) / s)

@@ -306,7 +306,7 @@ class RunInfo:
 
 
 def _chunk_rows(out, ts, n):
-    """Host rows of a chunk from :func:`jaxbeam.simulate._rollout_saves`'s padded output (cut to
+    """Host rows of a chunk from :func:`jaxbeam.simulate.rollout_saves`'s padded output (cut to
     the ``n`` saves) and the step flags (failed, unconverged, too coarse) as ints."""
     states, stats, bad, unconv, coarse, _, _, e = out
     rows = {"ts": np.asarray(ts, dtype=np.asarray(states.phi).dtype)}
@@ -340,7 +340,7 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
     import jax.numpy as jnp
 
     from .scenefile import SceneSpec, dumps_scene, load_scene, loads_scene
-    from .simulate import Solution, _init_aux, _raise_on_failure, _rollout_saves
+    from .simulate import Solution, init_aux, check_solution, rollout_saves
 
     t_start = time.perf_counter()
     if not isinstance(spec, SceneSpec):
@@ -394,7 +394,7 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
     t = time.perf_counter()  # state and settings checked once, before a file is written (chunks run the compiled rollout directly)
     state.check("initial state" if not info.resumed_from else f"{w.path}: last saved state")
     integrator.check(scene, state)
-    aux = _init_aux(scene, integrator, state, float(ts_all[n - 1]))
+    aux = init_aux(scene, integrator, state, float(ts_all[n - 1]))
     info.setup = time.perf_counter() - t
     if not info.resumed_from:
         t = time.perf_counter()
@@ -425,7 +425,7 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
         steps = np.zeros(cap, np.int32)
         steps[: m - n] = np.diff(k_all[n - 1:m])
         t = time.perf_counter()
-        out = _rollout_saves(scene, integrator, state, aux, jnp.asarray(t_a, state.phi.dtype), jnp.asarray(steps),
+        out = rollout_saves(scene, integrator, state, aux, jnp.asarray(t_a, state.phi.dtype), jnp.asarray(steps),
                              jnp.asarray(m - n, jnp.int32))
         jax.block_until_ready(out)
         aux, state = out[5], out[6]
@@ -443,7 +443,7 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
             sol = Solution(ts=jnp.asarray(ts_all[n:m]), states=None, iterations=None, residual=None, converged=None,
                            failed_step=jnp.asarray(bad), unconverged_step=jnp.asarray(unconv),
                            coarse_step=jnp.asarray(coarse), dt=rs.dt, t0=t_a)
-            _raise_on_failure(sol, scene, integrator)
+            check_solution(sol, scene, integrator)
         t = time.perf_counter()
         w.append(rows, {"complete": m == len(ts_all) and not failed,
                         "failed_step": bad + int(round((t_a - rs.t0) / rs.dt)) if bad >= 0 else -1},

@@ -629,13 +629,15 @@ def _check_grid(V, o, dt):
 
 
 def _integrator_options(kind):
-    cls = _integrator_class(kind)
+    cls = integrator_class(kind)
     if cls is None:
         return None
     return {f.name for f in dataclasses.fields(cls)} - {"dt"}
 
 
-def _integrator_class(kind):
+def integrator_class(kind):
+    """The integrator class a scene file's ``integrator.kind`` names, or ``None`` if this
+    installation lacks it."""
     name = INTEGRATORS.get(kind)
     if name is None:
         return None
@@ -913,7 +915,7 @@ def _build(d, dtype=None, scene_only=False):
     if scene_only:
         return scene
     it = d["integrator"]
-    cls = _integrator_class(it["kind"])
+    cls = integrator_class(it["kind"])
     if cls is None:
         raise ValueError(f"integrator.kind = {it['kind']!r}: {INTEGRATORS[it['kind']]} is not available in this jaxbeam")
     integrator = cls(dt=it["dt"], **it["options"])

@@ -410,7 +410,7 @@ def _pick(states, stats, pos_f, pos_c, w):
 
 
 @filter_jit
-def _rollout_saves(scene, integrator, state0, aux0, t0, steps, n_saves):
+def rollout_saves(scene, integrator, state0, aux0, t0, steps, n_saves):
     """Forward-only rollout with a *traced* number of saves: ``steps`` (S,) steps before each save,
     of which the first ``n_saves`` are run (the rest of the (S, …) outputs are zero padding), from
     ``state0`` with the integrator's carried state ``aux0``. One compilation serves any chunk
@@ -449,7 +449,8 @@ def _rollout_saves(scene, integrator, state0, aux0, t0, steps, n_saves):
 
 
 @filter_jit
-def _init_aux(scene, integrator, state0, t0):
+def init_aux(scene, integrator, state0, t0):
+    """The integrator's carried state at ``state0`` and time ``t0`` (compiled once per scene structure)."""
     return integrator.init(scene, state0, jnp.asarray(t0, state0.phi.dtype))
 
 
@@ -574,7 +575,7 @@ def simulate(
         result=first_failure(bad, unconv, coarse, integrator.unconverged_result),
     )
     if throw:
-        sol = _raise_on_failure(sol, scene, integrator)
+        sol = check_solution(sol, scene, integrator)
     return sol
 
 
@@ -593,7 +594,7 @@ def _prepend(first, rest):
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None].astype(b.dtype), b]), first, rest)
 
 
-def _raise_on_failure(sol, scene, integrator):
+def check_solution(sol, scene, integrator):
     """Raise :class:`SimulationError` for the earliest failure of ``sol`` (its :class:`RESULTS`
     item's message, with the integrator, step and time put in), or return ``sol``. Traced step
     reports (under ``jit``/``vmap``/``grad``): ``eqx.error_if`` per failure kind, with the item's

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 from jax.ad_checkpoint import checkpoint_name
 
-from .lie import _coeffs, _inv_coeff, _small, exp_so3, hat, log_so3, mm, mtm, mtv, mv
+from .lie import dexp_inv_coefficient, exp_coefficients, exp_so3, hat, log_so3, mm, mtm, mtv, mv, small_angle_threshold
 
 #: Name of the strain map's logarithms θ and half rotations E = exp(θ/2) (the transcendental part
 #: of :func:`strain_geometry`), so that a rematerialised step can keep them
@@ -97,7 +97,7 @@ def _jr(x, v, transpose=False, X=None, matvec=_mv_e):
     precomputed the cross products are matrix products with it, ``matvec`` (default ``einsum``; the
     stiffness applies these maps to many tangents at once in a vmapped Newton Jacobian, where
     that is faster than ``jnp.cross``)."""
-    _, b, c = _coeffs(_t2(x))
+    _, b, c = exp_coefficients(_t2(x))
     xv = jnp.cross(x, v) if X is None else matvec(X, v)
     return v + (b if transpose else -b) * xv + c * (jnp.cross(x, xv) if X is None else matvec(X, xv))
 
@@ -105,7 +105,7 @@ def _jr(x, v, transpose=False, X=None, matvec=_mv_e):
 def _jr_inv(x, v, transpose=False, X=None, matvec=_mv_e):
     """``J_r(x)⁻¹ v`` (or its transpose applied to ``v``) for rows of ``x``, ``v`` (n, 3); ``X``,
     ``matvec`` as in :func:`_jr`."""
-    d = _inv_coeff(_t2(x))
+    d = dexp_inv_coefficient(_t2(x))
     xv = jnp.cross(x, v) if X is None else matvec(X, v)
     return v + (-0.5 if transpose else 0.5) * xv + d * (jnp.cross(x, xv) if X is None else matvec(X, xv))
 
@@ -114,10 +114,10 @@ def _djr_t(x, X, dx, v, V, matvec=_mv_e):
     """Derivative of ``J_r(x)ᵀ v = v + b x×v + c x×(x×v)`` along a tangent ``dx`` at fixed ``v``
     (rows; ``X = hat(x)``, ``V = hat(v)`` precomputed), with ``b' = (a − 2b)/(2t²)``,
     ``c' = (b − 3c)/(2t²)`` the derivatives of the coefficients with respect to ``t² = |x|²``
-    (series below the threshold of :func:`jaxbeam.lie._coeffs`)."""
+    (series below the threshold of :func:`jaxbeam.lie.exp_coefficients`)."""
     t2 = _t2(x)
-    a, b, c = _coeffs(t2)
-    small = t2 < _small(t2.dtype)
+    a, b, c = exp_coefficients(t2)
+    small = t2 < small_angle_threshold(t2.dtype)
     t2s = jnp.where(small, jnp.ones_like(t2), t2)
     db = jnp.where(small, -1.0 / 24 + t2 / 360 - t2 * t2 / 13440, (a - 2 * b) / (2 * t2s))
     dc = jnp.where(small, -1.0 / 120 + t2 / 2520 - t2 * t2 / 120960, (b - 3 * c) / (2 * t2s))

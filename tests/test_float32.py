@@ -14,7 +14,7 @@ import jaxbeam as jb
 from jaxbeam import precision
 from jaxbeam.precision import RoundoffWarning, roundoff_estimate, warn_roundoff
 from jaxbeam.integrators.explicit import Compensation
-from jaxbeam.simulate import _rollout_saves
+from jaxbeam.simulate import rollout_saves
 
 
 def _tips(dtype, compensated, n=20, dt=2e-5, steps=6000, saves=4):
@@ -73,9 +73,9 @@ def test_compensated_chunks_chain_and_differentiate():
     t0 = jnp.asarray(0.0, jnp.float32)
     aux0 = integ.init(scene, x0, t0)
     assert isinstance(aux0[-1], Compensation)
-    one = _rollout_saves(scene, integ, x0, aux0, t0, jnp.asarray([60, 60]), 2)
-    a = _rollout_saves(scene, integ, x0, aux0, t0, jnp.asarray([60, 60]), 1)
-    b = _rollout_saves(scene, integ, a[6], a[5], jnp.asarray(60 * 2e-5, jnp.float32), jnp.asarray([60, 60]), 1)
+    one = rollout_saves(scene, integ, x0, aux0, t0, jnp.asarray([60, 60]), 2)
+    a = rollout_saves(scene, integ, x0, aux0, t0, jnp.asarray([60, 60]), 1)
+    b = rollout_saves(scene, integ, a[6], a[5], jnp.asarray(60 * 2e-5, jnp.float32), jnp.asarray([60, 60]), 1)
     # (two programs that differ only in their traced save count already differ at round-off)
     np.testing.assert_allclose(one[6].phi, b[6].phi, rtol=0, atol=1e-7 * 0.05)
     np.testing.assert_allclose(one[6].R, b[6].R, rtol=0, atol=1e-6)
