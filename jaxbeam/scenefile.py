@@ -918,8 +918,28 @@ def _build(d, dtype=None, scene_only=False):
     cls = integrator_class(it["kind"])
     if cls is None:
         raise ValueError(f"integrator.kind = {it['kind']!r}: {INTEGRATORS[it['kind']]} is not available in this jaxbeam")
-    integrator = cls(dt=it["dt"], **it["options"])
+    integrator = cls(dt=it["dt"], **_integrator_objects(it["options"]))
     return scene, integrator, _run_settings(d["output"], it["dt"])
+
+
+def _integrator_objects(options):
+    """A file's integrator options with strategy strings made into their objects: ``jacobian =
+    "fresh"`` / ``"lagged"`` (with ``theta_max``) become :class:`~jaxbeam.newton.FreshJacobian` /
+    :class:`~jaxbeam.newton.LaggedJacobian` (a file holds strings; the Python spelling with strings
+    is deprecated)."""
+    o = dict(options)
+    if isinstance(o.get("jacobian"), str):
+        from .newton import FreshJacobian, LaggedJacobian
+
+        kind = o.pop("jacobian")
+        theta = o.pop("theta_max", None)
+        if kind == "lagged":
+            o["jacobian"] = LaggedJacobian() if theta is None else LaggedJacobian(theta_max=theta)
+        elif kind == "fresh":
+            o["jacobian"] = FreshJacobian()
+        else:
+            raise ValueError(f"integrator.options.jacobian = {kind!r}: one of 'fresh', 'lagged'")
+    return o
 
 
 def _run_settings(o, dt):

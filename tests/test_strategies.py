@@ -5,6 +5,7 @@ Jacobian of the midpoint rule converges to the fresh one's steps), and ``Solutio
 and the error message built from it)."""
 
 import warnings
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -177,3 +178,23 @@ def test_solution_result_converged_nonfinite_unconverged():
         jb.simulate(scene, jb.GeneralizedAlpha(1e-2, max_iter=1), t1=0.02)
     assert str(e.value) == failure_message(RESULTS.newton_unconverged, step=1, time=0.01, who="GeneralizedAlpha")
     assert "raise max_iter" in str(e.value)
+
+
+def test_scene_file_jacobian_string_becomes_the_object_without_a_warning():
+    """A scene file can only hold strings: ``integrator.options.jacobian = "lagged"`` builds a
+    :class:`LaggedJacobian` (with the file's ``theta_max``), not the deprecated string option."""
+    import warnings
+
+    from jaxbeam.scenefile import load_scene
+
+    root = Path(__file__).resolve().parents[1]
+    spec = load_scene(root / "examples" / "scenes" / "P1.toml").replace(**{
+        "integrator.kind": "generalized_alpha", "integrator.dt": 1e-3, "integrator.options.jacobian": "lagged",
+        "integrator.options.theta_max": 0.3, "output.t_end": 0.01, "output.save_interval": 0.01})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        _, integ, _ = spec.build()
+    assert integ.jacobian == jb.newton.LaggedJacobian(theta_max=0.3)
+    bad = spec.replace(**{"integrator.options.jacobian": "sometimes"})
+    with pytest.raises(ValueError, match="integrator.options.jacobian"):
+        bad.build()
