@@ -350,8 +350,23 @@ class CoilSystem(AbstractField):
         return CoilSystem(self.coils, currents)
 
     def unit_fields(self, x):
-        """``B(x)`` (3, n): each coil's field per ampere at ``x``."""
-        return jnp.stack([c.unit_field(x) for c in self.coils], -1)
+        """``B(x)`` (3, n): each coil's field per ampere at ``x``. Coils of the same type and
+        array shapes are stacked and evaluated by one ``vmap`` (one traced copy of the field
+        per type, not per coil: an eight-coil system compiles about as fast as one coil)."""
+        groups = {}
+        for i, c in enumerate(self.coils):
+            leaves, tdef = jax.tree.flatten(c)
+            groups.setdefault((tdef, tuple(jnp.shape(v) for v in leaves)), []).append(i)
+        cols = [None] * len(self.coils)
+        for idx in groups.values():
+            if len(idx) == 1:
+                cols[idx[0]] = self.coils[idx[0]].unit_field(x)
+                continue
+            stacked = jax.tree.map(lambda *a: jnp.stack(a), *(self.coils[i] for i in idx))
+            vals = jax.vmap(lambda c: c.unit_field(x))(stacked)
+            for k, i in enumerate(idx):
+                cols[i] = vals[k]
+        return jnp.stack(cols, -1)
 
     def __call__(self, x, t):
         return self.unit_fields(x) @ self.currents(t).astype(jnp.result_type(x))
