@@ -18,7 +18,8 @@ records also carry the reached ``stability`` value, convergence and Newton itera
 versions of the code can be compared on the same answers; ``--label`` tags the records (e.g.
 ``before`` / ``after`` a change) and replaces earlier records with the same label and case in the
 JSON file, keeping the others; ``--cases`` picks cases. BLAS threads are left as the user's
-environment sets them.
+environment sets them; jaxbeam's persistent compilation cache is turned off (compile times are
+measured).
 
     python benchmarks/statics_stability.py [--quick] [--json PATH] [--label NAME] [--cases P1,...]
 """
@@ -29,9 +30,13 @@ import argparse
 import dataclasses
 import inspect
 import json
+import os
 import platform
 import time
 from pathlib import Path
+
+# compile times are measured: no persistent compilation cache (jaxbeam's is on by default)
+os.environ.setdefault("JAXBEAM_NO_COMPILATION_CACHE", "1")
 
 import jax
 import jax.numpy as jnp

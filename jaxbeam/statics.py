@@ -1033,16 +1033,19 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
     ``init`` must then be in the x–z plane.
 
     ``stability``: ``True`` (default) fills ``stability`` with the smallest eigenvalue of the
-    tangent stiffness by shift-invert subspace iteration on its block-tridiagonal factorisation
-    (O(N), a handful of extra block solves and, for an unstable equilibrium, a few extra
-    factorisations to place the shift below the most negative eigenvalue: it adds a small
-    fraction to a solve, also under ``vmap``); it sees the few eigenvalues nearest zero (for
-    non-conservative loads, the smallest real part among them). ``"dense"``: a dense
-    eigendecomposition of the whole tangent stiffness (every eigenvalue; O(N³), seconds at
-    N = 200, and for non-conservative loads a host call); ``False``: not computed (NaN). The
-    stability index behind ``critical_factor`` and the load-step control is always computed: it
-    is the negative-pivot count of the factorisation each Newton pass makes anyway.
-    ``benchmarks/statics_stability.py`` measures the three.
+    tangent stiffness by shift-invert subspace iteration on its block-tridiagonal factorisation,
+    in O(N): a few block solves after the continuation (and, for an unstable equilibrium, a few
+    factorisations that place the shift below the most negative eigenvalue), about the cost of a
+    few Newton passes. It adds of the order of a tenth to a fifth to a small, quick solve
+    (N ≈ 16, a vmapped sweep) and less to larger ones; ``False`` saves that in a loop that needs
+    only the equilibrium. It sees the eigenvalues nearest zero (for non-conservative loads, the
+    smallest real part among them). ``"dense"``: a dense eigendecomposition of the whole tangent
+    stiffness (every eigenvalue; O(N³): tens of seconds at N = 200 for non-conservative loads,
+    whose eigenvalues are computed on the host); ``False``: not computed (NaN). Whatever
+    ``stability`` says, the stability index behind ``critical_factor`` and the load-step control
+    is computed (it is the negative-pivot count of the factorisation each Newton pass makes
+    anyway), and ``branch="stable"`` computes the critical mode it needs. ``benchmarks/statics_stability.py`` measures ``True`` against
+    ``False``.
 
     ``throw`` (default True): raise :class:`StaticSolveError` if the solve does not reach the
     requested load; ``throw=False`` returns the partial result (read ``converged``,
