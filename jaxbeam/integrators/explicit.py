@@ -228,7 +228,8 @@ class ExplicitLGVI(AbstractIntegrator):
         f1, tau1 = applied_forces(scene, q1.phi, q1.R, t1)
         # Kelvin–Voigt: the previous strains are carried; the new ones share the forces' strain map
         strains1 = element_strains(q1.phi, q1.R, rod.h) if scene.damping is not None else ()
-        fd, taud = dissipative_forces(scene, q1.phi, q1.R, state.phi, state.R, dt, prev_strains=aux[2:] or None)
+        fd, taud = dissipative_forces(scene, q1.phi, q1.R, state.phi, state.R, dt, prev_strains=aux[2:] or None,
+                                      t=t1)
         if comp:  # v + v_lo += ½Δt(f + f₁)/m + Δt fᵈ/m;  ω + ω_lo += (Gᵀ Π + ½Δt(τ + τ₁) + Δt τᵈ)/J
             v1, v_lo = _two_sum(state.v, (0.5 * dt * (f + f1) + dt * fd) / m + lo.v)
             w1, w_lo = _two_sum(state.omega, (mtv(G, Pi_half) + 0.5 * dt * (tau + tau1) + dt * taud) / J + lo.omega)
