@@ -360,7 +360,7 @@ def snap_fold_static(n, dtype, quick):
     psis = np.concatenate([np.linspace(0.0, 3.0, 4), np.linspace(3.3, 3.6, 4), np.linspace(3.625, 3.775, 7)])
     B = snap_magnitude(rod)
     scenes = jax.vmap(lambda p: jb.Scene(rod, field=jb.UniformField(snap_field(B, p, dtype))))(jnp.asarray(psis, dtype))
-    res = jb.static_sweep(scenes, raise_on_failure=False)
+    res = jb.static_sweep(scenes, throw=False)
     conv, st = np.asarray(res.converged), np.asarray(res.stability, float)
     ta = tip_angle(res.state.R[:, -1])
     on = np.ones(psis.size, bool)  # on the wound-up branch: converged, stable, no jump of the tip

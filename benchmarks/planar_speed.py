@@ -46,7 +46,7 @@ def run(scene, integ, steps):
 
 def run_static(scene, model, stability):
     def f(s):
-        r = jb.solve_static(s, model=model, stability=stability, raise_on_failure=False)
+        r = jb.solve_static(s, model=model, stability=stability, throw=False)
         return r.state.phi, r.iterations, r.converged
 
     comp, best, (phi, it, conv), _ = compile_and_time(f, scene)

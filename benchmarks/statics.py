@@ -213,12 +213,12 @@ def relax(scene, integ, t_max, n_saves, tip_static, ell):
 def timed_static(scene, repeat=5, **kw):
     """``(compile_s, best wall_s, result)`` of ``solve_static`` calls (the first call compiles)."""
     t0 = time.perf_counter()
-    res = jax.block_until_ready(jb.solve_static(scene, raise_on_failure=False, **kw))
+    res = jax.block_until_ready(jb.solve_static(scene, throw=False, **kw))
     first = time.perf_counter() - t0
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
-        res = jax.block_until_ready(jb.solve_static(scene, raise_on_failure=False, **kw))
+        res = jax.block_until_ready(jb.solve_static(scene, throw=False, **kw))
         best = min(best, time.perf_counter() - t0)
     return max(first - best, 0.0), best, res
 
@@ -351,7 +351,7 @@ def main():
         its = []
         for lf in levels:
             t0 = time.perf_counter()
-            res = jax.block_until_ready(jb.solve_static(scene, load_factor=lf, raise_on_failure=False))
+            res = jax.block_until_ready(jb.solve_static(scene, load_factor=lf, throw=False))
             records.append(dict(case=name, method="solve_static_levels", n_elements=sizes[-1], load_factor=lf,
                                 iterations=int(res.iterations), steps=int(res.steps), converged=bool(res.converged),
                                 wall_s=time.perf_counter() - t0, compile_s=None, error=None,

@@ -67,7 +67,7 @@ def with_field(scene, b, rod=None):
 
 
 def solve(scene):
-    return jb.solve_static(scene, tol=1e-11, stability=False, raise_on_failure=False)
+    return jb.solve_static(scene, tol=1e-11, stability=False, throw=False)
 
 
 # ------------------------------------------------------------------ 1. field for a tip target
@@ -92,7 +92,7 @@ def path_fields(psi, mag):
 def field_path_for_curve(scene, ell, iters):
     def tips(b):  # b (K, 3) T: quasi-static tip positions, warm-started through the path
         scenes = jax.vmap(lambda bk: with_field(scene, bk))(b)
-        return jb.static_sweep(scenes, tol=1e-11, stability=False, raise_on_failure=False).tip
+        return jb.static_sweep(scenes, tol=1e-11, stability=False, throw=False).tip
 
     b_true = path_fields(jnp.asarray(PSI), jnp.full(PSI.shape, 0.018))
     target = tips(b_true)

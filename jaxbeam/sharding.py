@@ -334,26 +334,34 @@ class _Static(eqx.Module):
     def __call__(self, scene):
         from .statics import solve_static
 
-        return solve_static(scene, raise_on_failure=False, **dict(self.kwargs))
+        return solve_static(scene, throw=False, **dict(self.kwargs))
 
 
-def batch_static(scenes, *, devices=None, pad: bool = True, raise_on_failure: bool = True, **solve_kwargs):
+def batch_static(scenes, *, devices=None, pad: bool = True, throw: bool = True, raise_on_failure: bool | None = None,
+                 **solve_kwargs):
     """Independent equilibria (:func:`jaxbeam.solve_static`, each by its own load continuation
     from rest) of a batch of scenes (array leaves with a leading axis ``B``), sharded over the
     devices; ``solve_kwargs`` (``load_factor``, ``tol``, ``max_iter``, ``max_steps``, ...) are
     shared. Returns a :class:`~jaxbeam.StaticResult` with a leading axis ``B``; raises
-    :class:`~jaxbeam.StaticSolveError` naming the unconverged samples unless
-    ``raise_on_failure=False``. (For warm-started sequences use :func:`jaxbeam.static_sweep`.)"""
+    :class:`~jaxbeam.StaticSolveError` naming the unconverged samples unless ``throw=False``
+    (the old spelling ``raise_on_failure=`` works for one release and warns). (For warm-started
+    sequences use :func:`jaxbeam.static_sweep`.)"""
+    if raise_on_failure is not None:
+        import warnings
+
+        warnings.warn("batch_static(raise_on_failure=...) is deprecated; pass throw=...", DeprecationWarning,
+                      stacklevel=2)
+        throw = bool(raise_on_failure)
     kw = tuple(sorted((k, _hashable(v)) for k, v in solve_kwargs.items()))
     res = _cached_map(_Static(kw), devices, pad, True)(scenes)
-    if raise_on_failure and not _is_traced(res.converged):
+    if throw and not _is_traced(res.converged):
         bad = np.flatnonzero(~np.asarray(res.converged))
         if bad.size:
             from .statics import StaticSolveError
 
             raise StaticSolveError(
                 f"batch_static: samples {bad[:10].tolist()}{' …' if bad.size > 10 else ''} did not converge "
-                "(pass raise_on_failure=False and read converged / load_factor / residual)")
+                "(pass throw=False and read converged / load_factor / residual)")
     return res
 
 

@@ -100,7 +100,7 @@ def test_ift_derivative_of_constrained_equilibrium():
 
     def tipz(s):
         return jb.solve_static(jb.Scene(sc.rod.with_(K=sc.rod.K * s), loads=sc.loads, constraint=jb.Inextensible()),
-                               stability=False, raise_on_failure=False).tip[2]
+                               stability=False, throw=False).tip[2]
 
     g = float(jax.grad(tipz)(1.0))
     e = 1e-5

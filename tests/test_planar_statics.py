@@ -70,7 +70,7 @@ def _objective(model):
         s, beta = p[0], p[1]
         sc = eqx.tree_at(lambda x: x.rod.K, base, base.rod.K * s)
         sc = eqx.tree_at(lambda x: x.field.b, sc, base.field.b * beta)
-        tip = jb.solve_static(sc, model=model, raise_on_failure=False).tip
+        tip = jb.solve_static(sc, model=model, throw=False).tip
         return tip[0] + 2.0 * tip[2]
 
     return f

@@ -190,7 +190,7 @@ def test_ift_gradient_matches_central_differences():
     def tip(b, ei_scale):
         r = rod.with_(K=rod.K * ei_scale)
         sc = loads_scene(r, F_follower=jnp.array([0.0, 0.0, -1.0]), B=jnp.stack([0.0, b, 0.0]))
-        return solve_static(sc, tol=1e-12, stability=False, raise_on_failure=False).tip
+        return solve_static(sc, tol=1e-12, stability=False, throw=False).tip
 
     b0, s0 = 5.0 * EI, 1.0
     J = jax.jacfwd(tip, argnums=(0, 1))(b0, s0)
@@ -215,7 +215,7 @@ def test_sweep_matches_single_solves():
     one = solve_static(sc, load_factor=0.5, stability=False)
     np.testing.assert_allclose(np.asarray(sw.tip[1]), np.asarray(one.tip), atol=1e-9)
     # batches of scenes: vmap over the load level
-    tips = jax.vmap(lambda a: solve_static(sc, load_factor=a, raise_on_failure=False, stability=False).tip)(lfs)
+    tips = jax.vmap(lambda a: solve_static(sc, load_factor=a, throw=False, stability=False).tip)(lfs)
     np.testing.assert_allclose(np.asarray(tips), np.asarray(sw.tip), atol=1e-9)
     # and the continuation options change nothing but the path: arc length gives the same point
     arc = solve_static(sc, load_factor=0.5, continuation="arclength", stability=False)
@@ -256,5 +256,5 @@ def test_bad_options_and_failure_raise():
     big = loads_scene(rod, M=(0.0, 0.0, 3 * 2 * np.pi * float(rod.K[0, 2])))
     with pytest.raises(StaticSolveError, match="reached load factor"):
         solve_static(big, max_steps=2, stability=False)
-    part = solve_static(big, max_steps=2, stability=False, raise_on_failure=False)
+    part = solve_static(big, max_steps=2, stability=False, throw=False)
     assert not bool(part.converged) and 0.0 <= float(part.load_factor) < 1.0
