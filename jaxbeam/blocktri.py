@@ -145,7 +145,7 @@ class BlockTridiagonal(eqx.Module):
         return cls(lower=m4[i[1:], i[:-1]], diag=m4[i, i], upper=m4[i[:-1], i[1:]])
 
 
-class _BlockLU(eqx.Module):
+class BlockLU(eqx.Module):
     """Block LU factors ``A = L U`` of a :class:`BlockTridiagonal` matrix.
 
     ``L`` is block lower bidiagonal with diagonal blocks ``S_i`` (Schur
@@ -184,7 +184,7 @@ def _negative_pivots(S: jax.Array) -> jax.Array:
     return count
 
 
-def _factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscale=None):
+def block_factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscale=None):
     """Block LU factorisation by a forward scan; returns ``(factors, ok)``, or with ``index``
     ``(factors, ok, idx)``.
 
@@ -231,7 +231,7 @@ def _factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscale=Non
 
     _, (lus, pivs, cs_, oks, idx) = lax.scan(step, jnp.zeros((b, b), dtype), (lower, A.diag.astype(dtype), upper, cs))
     cs_ = cs_.at[-1].set(0)  # U_{n-1} = 0 by definition; avoids 0 * inf if S_{n-1} is singular
-    f = _BlockLU(lower, lus, pivs, cs_)
+    f = BlockLU(lower, lus, pivs, cs_)
     if index is None:
         return f, jnp.all(oks)
     total = jnp.sum(idx)
@@ -242,17 +242,17 @@ def _factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscale=Non
 def block_inertia(A: BlockTridiagonal, *, colscale=None) -> jax.Array:
     """Number of negative eigenvalues of the symmetric ``A·diag(colscale)`` (``colscale`` (b,) or
     (n, b) positive, default ones: of ``A`` itself) from one O(n b³) block factorisation
-    (Sylvester's law of inertia over the Schur complements; see :func:`_factor`). The Schur
+    (Sylvester's law of inertia over the Schur complements; see :func:`block_factor`). The Schur
     complements must be nonsingular (true unless an eigenvalue of a leading block section is
     zero); symmetry is assumed, not checked (the Schur complements are symmetrised)."""
-    return _factor(lax.stop_gradient(A), 0.0, index="inertia", colscale=colscale)[2]
+    return block_factor(lax.stop_gradient(A), 0.0, index="inertia", colscale=colscale)[2]
 
 
 def _as_matrix_rhs(r: jax.Array) -> tuple[jax.Array, bool]:
     return (r[..., None], True) if r.ndim == 2 else (r, False)
 
 
-def _substitute(f: _BlockLU, r: jax.Array) -> jax.Array:
+def block_substitute(f: BlockLU, r: jax.Array) -> jax.Array:
     """Solve ``A x = r`` given the factors (forward then backward block substitution)."""
     r, vec = _as_matrix_rhs(r)
     b, k = r.shape[1], r.shape[2]
@@ -274,7 +274,7 @@ def _substitute(f: _BlockLU, r: jax.Array) -> jax.Array:
     return xs[..., 0] if vec else xs
 
 
-def _substitute_transpose(f: _BlockLU, g: jax.Array) -> jax.Array:
+def _substitute_transpose(f: BlockLU, g: jax.Array) -> jax.Array:
     """Solve ``A^T z = g`` reusing the factors of ``A`` (``A^T = U^T L^T``)."""
     g, vec = _as_matrix_rhs(g)
     b, k = g.shape[1], g.shape[2]
@@ -337,11 +337,11 @@ def block_tridiagonal_solve(
         rtol = 100 * jnp.finfo(dtype).eps
     # The factorisation is only used to *apply* A^{-1}; derivatives come from
     # custom_linear_solve through `matvec`'s dependence on A.
-    factors, ok = _factor(lax.stop_gradient(A), rtol)
+    factors, ok = block_factor(lax.stop_gradient(A), rtol)
     x = lax.custom_linear_solve(
         lambda v: A.matvec(v),
         rhs,
-        solve=lambda _, r: _substitute(factors, r),
+        solve=lambda _, r: block_substitute(factors, r),
         transpose_solve=lambda _, r: _substitute_transpose(factors, r),
     )
     ok = ok & jnp.all(jnp.isfinite(x))

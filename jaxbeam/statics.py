@@ -77,7 +77,6 @@ by a dense eigendecomposition (``stability="dense"``). :func:`natural_modes` use
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import warnings
 
@@ -86,11 +85,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .blocktri import BlockTridiagonal, _factor, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
-from .boundary import AbstractLoad, DistributedForce, EndForce
+from .blocktri import BlockTridiagonal, block_factor, block_substitute, assemble_block_tridiagonal, block_tridiagonal_solve
 from ._checks import concrete
 from .energy import applied_forces, internal_forces
-from .fields import AbstractField
+from .statics_base import (
+    StaticPath,
+    StaticResult,
+    StaticSolveError,
+    conservative_loads,
+    lowest_mode,
+    raise_if_unconverged,
+    scaled_scene,
+    start_configuration,
+)
 from .lie import exp_so3
 from .scene import RodState, Scene
 from .xla_options import filter_jit
@@ -106,106 +113,6 @@ __all__ = [
     "Modes",
     "natural_modes",
 ]
-
-
-class StaticSolveError(RuntimeError):
-    """A static solve did not reach the requested load."""
-
-
-class StaticResult(eqx.Module):
-    """Equilibrium ``state`` (velocities zero), internal force ``n`` and moment ``m`` per element
-    (N, 3, material frame), ``converged``, ``iterations`` (Jacobian evaluations over all steps:
-    Newton corrections and predictor relaxations), ``steps`` (accepted continuation steps),
-    ``residual`` (final scaled max-norm), ``load_factor`` reached (1 = the full scene),
-    ``stability``: the smallest eigenvalue of the symmetric part of the tangent stiffness on the
-    free dofs (for follower loads and end moments, which have no potential: the smallest real part
-    of its eigenvalues nearest zero, or of all of them with ``stability="dense"``),
-    made dimensionless by ``ℓ³/EI`` (positions) and ``ℓ/EI`` (rotations) and taken per unit length
-    (relative to the nodal Voronoi weights ``h_j/ℓ``, so it converges with N instead of scaling
-    like 1/N: the minimum over modes of the elastic-plus-load energy over ∫(|dφ/ℓ|² + |dθ|²));
-    negative means unstable (NaN when not computed); ``critical_factor``: the load factor of the first accepted point
-    past which the stability index (the number of negative eigenvalues of the tangent stiffness,
-    or the sign of its determinant for non-conservative loads) had changed: a bifurcation or limit
-    point, located to ``10·min_step`` by load control (NaN if none); ``switched``: whether
-    ``branch="stable"`` left an unstable equilibrium along its critical mode."""
-
-    state: RodState
-    n: jax.Array
-    m: jax.Array
-    converged: jax.Array
-    iterations: jax.Array
-    steps: jax.Array
-    residual: jax.Array
-    load_factor: jax.Array
-    stability: jax.Array
-    critical_factor: jax.Array
-    switched: jax.Array
-
-    @property
-    def tip(self):
-        """Position of the last node (x = ℓ), (..., 3)."""
-        return self.state.phi[..., -1, :]
-
-
-class StaticPath(eqx.Module):
-    """An equilibrium path from :func:`arclength_path`, ``K`` = ``max_points`` slots of which the
-    first ``n_points`` are filled (the rest repeat the last point with ``valid`` False).
-
-    ``load_factor`` (K,), ``state`` (:class:`RodState` with a leading axis K), ``arc_length``
-    (K,) (dimensionless path length: RMS nodal increments in ℓ and rad, and the load factor),
-    ``load_rate`` (K,) (``dλ/ds`` of the unit tangent: it changes sign at a limit point),
-    ``index`` (K,) (the number of negative eigenvalues of the tangent stiffness for conservative
-    loads, the sign of its determinant otherwise: it changes at bifurcation and limit points),
-    ``iterations`` (K,) (Jacobian evaluations of each step), ``valid`` (K,), ``n_points``, ``completed`` (the path left the load bounds, rather than running out of points
-    or failing) and ``failed`` (the step size fell below ``min_step``)."""
-
-    load_factor: jax.Array
-    state: RodState
-    arc_length: jax.Array
-    load_rate: jax.Array
-    index: jax.Array
-    iterations: jax.Array
-    valid: jax.Array
-    n_points: jax.Array
-    completed: jax.Array
-    failed: jax.Array
-
-    @property
-    def tip(self):
-        """Tip positions along the path, (K, 3)."""
-        return self.state.phi[..., -1, :]
-
-
-# --------------------------------------------------------------------------- load factor wrappers
-class _ScaledField(AbstractField):
-    field: AbstractField
-    s: jax.Array
-
-    def __call__(self, x, t):
-        return self.s * self.field(x, t)
-
-
-class _ScaledLoad(AbstractLoad):
-    load: AbstractLoad
-    s: jax.Array
-
-    def nodal(self, phi, R, t, weights):
-        f, tau = self.load.nodal(phi, R, t, weights)
-        return self.s * f, self.s * tau
-
-
-def scaled_scene(scene: Scene, s) -> Scene:
-    """The scene with gravity, field and every load multiplied by ``s`` (no damping/drag; every
-    other field of the scene is kept)."""
-    s = jnp.asarray(s, scene.rod.dtype)
-    return dataclasses.replace(
-        scene,
-        gravity=None if scene.gravity is None else s * jnp.asarray(scene.gravity, scene.rod.dtype),
-        field=None if scene.field is None else _ScaledField(scene.field, s),
-        loads=tuple(_ScaledLoad(l, s) for l in scene.loads),
-        damping=None,
-        drag=None,
-    )
 
 
 def _check_scene(scene, what):
@@ -531,8 +438,8 @@ def _continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmet
         base, lam = c["base"], c["lam"]
         r, J, rl = _jacobian(lambda d, l: residual(d, base, (pA, pB, l)), d0, lam)
         M = _where(c["relax"], _positions_only(J, layout.npos), J)
-        f, lin_ok, index = _factor(M, 0.0, index="inertia" if symmetric else "det_sign", colscale=colscale)
-        sol = _substitute(f, jnp.stack([jnp.where(c["relax"], -r * posmask, -r), -rl], -1))
+        f, lin_ok, index = block_factor(M, 0.0, index="inertia" if symmetric else "det_sign", colscale=colscale)
+        sol = block_substitute(f, jnp.stack([jnp.where(c["relax"], -r * posmask, -r), -rl], -1))
         a_, b_ = sol[..., 0], sol[..., 1]
         finite = jnp.all(jnp.isfinite(sol)) & jnp.all(jnp.isfinite(r)) & lin_ok
         res = jnp.max(jnp.abs(r))
@@ -673,18 +580,6 @@ def _implicit_jvp(static, layout, primals, tangents):
 
 
 # --------------------------------------------------------------------------- stability
-def _unwrap_load(l):
-    while isinstance(l, _ScaledLoad):
-        l = l.load
-    return l
-
-
-def _conservative(scene):
-    """Whether every load has a potential (dead forces; gravity and fields always do)."""
-    return all(isinstance(l, (EndForce, DistributedForce)) and not l.follower
-               for l in map(_unwrap_load, scene.loads))
-
-
 def _smallest_mode(Ks, conservative):
     """Smallest eigenvalue (of the symmetric part, or smallest real part) and its eigenvector."""
     if conservative:
@@ -722,102 +617,20 @@ def _stability_dense(scene, J, layout=_LAYOUTS["3d"]):
     _, col, sw = _stiffness_scales(scene, J, layout)
     col, w = col.reshape(-1), (sw * sw).reshape(-1)[free_m]
     Ks = (J.to_dense() * col[None, :])[np.ix_(free_m, free_m)] / jnp.sqrt(w[:, None] * w[None, :])
-    lam, v = _smallest_mode(Ks, _conservative(scene))
+    lam, v = _smallest_mode(Ks, conservative_loads(scene))
     full = jnp.zeros((nb * n1,), J.dtype).at[np.nonzero(free_m)[0]].set(v / jnp.sqrt(w))
     i = jnp.argmax(jnp.abs(full))
     return lam, (full / full[i]).reshape(n1, nb)
 
 
-_RITZ = 6  # subspace size of the iterative stability analysis (a round rod's bending pair, torsion, three more)
-_RITZ_ITERS = (6, 10)  # shift-invert subspace iterations: symmetric (Ritz values converge twice as fast), not
-
-
-def _ritz_eig_host(H):
-    """Smallest-real-part eigenvalue of each (…, p, p) real ``H`` and the real part of its unit
-    eigenvector (host numpy: ``eig`` of a non-symmetric matrix has no device kernel everywhere)."""
-    w, V = np.linalg.eig(H)
-    i = np.argmin(w.real, axis=-1)
-    lam = np.take_along_axis(w.real, i[..., None], -1)[..., 0]
-    v = np.take_along_axis(V, i[..., None, None], -1)[..., 0].real
-    v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
-    return lam.astype(H.dtype), v.astype(H.dtype)
-
-
-def _lowest_mode(S, shift_w, mask, conservative, offset=0, index=None):
-    """Smallest eigenvalue (smallest real part for a non-symmetric ``S``) of the block-tridiagonal
-    operator ``S`` on the dofs ``mask`` (N+1, b) and its eigenvector (unit 2-norm, zero off
-    ``mask``), in O(N), by shift-invert subspace iteration (``_RITZ`` vectors, ``_RITZ_ITERS``
-    iterations, Rayleigh–Ritz). ``index``: the inertia of ``S`` if known (saves a factorisation).
-
-    Symmetric ``S`` (``conservative``): the number of eigenvalues below ``σ`` is the inertia of
-    ``S − σ·diag(shift_w)`` less ``offset`` (the negative-pivot count of its block factorisation;
-    ``offset`` is the number of constraint rows of a saddle-point ``S``, whose eigenproblem is
-    then the one reduced to the constraints' null space, and the dofs off ``mask`` are decoupled
-    with positive diagonal). The shift is 0 when no eigenvalue is negative, so the eigenvalues
-    nearest zero are the smallest; otherwise it is placed below the most negative eigenvalue (a
-    geometric search ``σ = −4^j`` until no eigenvalue lies below it, then four bisections), so the
-    subspace converges to the most negative modes. Non-symmetric: shift 0, the Ritz values nearest
-    zero, their smallest real part. Each iteration is one block substitution with ``_RITZ``
-    right-hand sides; each inertia count one O(N b³) factorisation. The loops are while loops,
-    so under ``vmap`` the search runs only while some lane needs it."""
-    n1, nb = S.n_blocks, S.block_size
-    dtype = S.dtype
-    S = jax.tree.map(jax.lax.stop_gradient, S)
-
-    def shifted(sig):
-        return BlockTridiagonal(S.lower, S.diag - sig * jax.vmap(jnp.diag)(shift_w), S.upper)
-
-    if conservative:
-        def count(sig):
-            return _factor(shifted(sig), 0.0, index="inertia")[2] - offset
-
-        zero, one = jnp.zeros((), dtype), jnp.ones((), dtype)
-        i0 = jnp.zeros((), jnp.int32)
-
-        def grow(c):  # lo ← 4 lo until no eigenvalue lies below it; hi keeps the last lo with one
-            lo, _, j, _ = c
-            lo2 = jnp.where(j == 0, -one, 4 * lo)
-            return lo2, lo, j + 1, count(lo2)
-
-        n0 = count(zero) if index is None else jnp.asarray(index, jnp.int32) - offset
-        lo, hi, _, _ = jax.lax.while_loop(lambda c: (c[3] > 0) & (c[2] < 40), grow, (zero, zero, i0, n0))
-
-        def bisect(c):
-            lo, hi, k = c
-            mid = 0.5 * (lo + hi)
-            below = count(mid) > 0
-            return jnp.where(below, lo, mid), jnp.where(below, mid, hi), k + 1
-
-        sigma, _, _ = jax.lax.while_loop(lambda c: (c[0] < 0) & (c[2] < 4), bisect, (lo, hi, i0))
-    else:
-        sigma = jnp.zeros((), dtype)
-    fac, _ = _factor(shifted(sigma), 0.0)
-    fr = jnp.asarray(mask, dtype)[..., None]
-
-    def orth(Y):
-        return jnp.linalg.qr((fr * Y).reshape(n1 * nb, _RITZ))[0].reshape(n1, nb, _RITZ)
-
-    X0 = jnp.asarray(np.random.default_rng(0).standard_normal((n1, nb, _RITZ)), dtype)
-    X = jax.lax.fori_loop(0, _RITZ_ITERS[0 if conservative else 1], lambda _, X: orth(_substitute(fac, X)), orth(X0))
-    H = jnp.einsum("nbi,nbj->ij", X, fr * S.matvec(X), precision=jax.lax.Precision.HIGHEST)
-    if conservative:
-        th, Y = jnp.linalg.eigh(0.5 * (H + H.T))
-        lam, y = th[0], Y[:, 0]
-    else:
-        lam, y = jax.pure_callback(_ritz_eig_host, (jax.ShapeDtypeStruct((), dtype),
-                                                    jax.ShapeDtypeStruct((_RITZ,), dtype)), H,
-                                   vmap_method="broadcast_all")
-    return lam, jnp.einsum("nbi,i->nb", X, y)
-
-
 def _stability_iterative(scene, J, layout=_LAYOUTS["3d"], index=None):
-    """:func:`_stability_from_jacobian` in O(N): :func:`_lowest_mode` of the block-tridiagonal
+    """:func:`_stability_from_jacobian` in O(N): :func:`lowest_mode` of the block-tridiagonal
     ``Ks = W^-½ J C W^-½`` (constrained dofs decoupled with a positive diagonal)."""
     free, col, sw = _stiffness_scales(scene, J, layout)
     r, c = 1 / sw, col / sw
     Ks = BlockTridiagonal(r[1:, :, None] * J.lower * c[:-1, None, :], r[:, :, None] * J.diag * c[:, None, :],
                           r[:-1, :, None] * J.upper * c[1:, None, :])
-    lam, v = _lowest_mode(Ks, free, free, _conservative(scene), index=index)
+    lam, v = lowest_mode(Ks, free, free, conservative_loads(scene), index=index)
     v = v / sw
     i = jnp.argmax(jnp.abs(v))
     return lam, v / v.reshape(-1)[i]
@@ -834,7 +647,7 @@ def _stability_from_jacobian(scene, J, layout=_LAYOUTS["3d"], dense=False, index
     index at ``J`` (the inertia, for conservative loads), if known."""
     if dense:
         return _stability_dense(scene, J, layout)
-    return _stability_iterative(scene, J, layout, index if _conservative(scene) else None)
+    return _stability_iterative(scene, J, layout, index if conservative_loads(scene) else None)
 
 
 def _lazy(pred, fn, default):
@@ -878,7 +691,7 @@ def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=_LAYOUTS["3d"],
         # the imperfection is removed under load control (arc length could turn back at a fold);
         # identical end scenes (a warm start at the same load) need no continuation: start at λ = 1
         lam0 = jnp.where((i == 0) & same, 1.0, 0.0).astype(dtype)
-        o = _continuation(residual, start, (pa, pb), lam0, 1.0, tol, opts, zw, symmetric=_conservative(sceneB),
+        o = _continuation(residual, start, (pa, pb), lam0, 1.0, tol, opts, zw, symmetric=conservative_loads(sceneB),
                           active=active, arclength=opts.arclength & (i != 2), layout=layout)
         want = active & (opts.stability | (opts.switch & (i == 0)))
         st, v = _lazy(want, lambda: _stability_from_jacobian(scene_of((pa, pb, o["lam"])), o["J"], layout, dense,
@@ -907,31 +720,6 @@ def _solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=_LAYOUTS["3d"],
     conv = out["ok"] & (lam_f >= 1)
     return StaticResult(state, n, m, conv, jnp.sum(outs["evals"]), jnp.sum(outs["accepted"]), out["res"], sg(lf),
                         sg(stab), sg(crit), switched)
-
-
-def _start(scene, init, t):
-    if init is None:
-        st = scene.initial_state()
-    elif isinstance(init, StaticResult):
-        st = init.state
-    elif isinstance(init, RodState):
-        st = init
-    else:
-        raise ValueError(f"init must be None, a RodState or a StaticResult; got {type(init).__name__}")
-    st = scene.apply_boundary(st, jnp.asarray(t, scene.rod.dtype), st)
-    return st.phi, st.R
-
-
-def _raise(res, what):
-    c = np.asarray(res.converged) if not isinstance(res.converged, jax.core.Tracer) else None
-    if c is not None and not np.all(c):
-        lf = np.asarray(res.load_factor).ravel()
-        raise StaticSolveError(
-            f"{what} did not converge: reached load factor {lf.min():.4g} of the requested level "
-            f"(residual {float(np.max(np.asarray(res.residual))):.3g}, {int(np.max(np.asarray(res.iterations)))} "
-            "Newton iterations). Try a better initial guess (init=), a smaller first_step, more "
-            "max_steps, continuation='arclength' (limit points, sharp turns of the path), or a finer "
-            "mesh; pass throw=False to get the partial result.")
 
 
 def _throw_of(throw, raise_on_failure, what):
@@ -985,7 +773,7 @@ def _planar_start(phi, R, L):
 
 
 def _start_for(layout, scene, init, t):
-    phi0, R0 = _start(scene, init, t)
+    phi0, R0 = start_configuration(scene, init, t)
     if layout.name == "planar":
         phi0, R0 = _planar_start(phi0, R0, scene.rod.length)
     return phi0, R0
@@ -1083,7 +871,7 @@ def solve_static(scene: Scene, init=None, *, load_factor=1.0, start_factor=None,
                  continuation=continuation, branch=branch, stability=on)
     res = _solve_core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, jnp.asarray(t, dtype), opts, layout, dense)
     if throw:
-        _raise(res, "solve_static")
+        raise_if_unconverged(res, "solve_static")
     return res
 
 
@@ -1141,7 +929,7 @@ def static_sweep(scenes: Scene, init=None, *, load_factors=None, t=0.0, tol=1e-1
                  continuation=continuation, branch=branch, stability=on)
     res = _sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, jnp.asarray(t, dtype), opts, layout, dense)
     if throw:
-        _raise(res, "static_sweep")
+        raise_if_unconverged(res, "static_sweep")
     return res
 
 
@@ -1207,7 +995,7 @@ def _path_core(static, dA, dB, phi0, R0, t, opts, lo, hi, K, layout=_LAYOUTS["3d
     sceneB = eqx.combine(dB, static)
     sg = jax.lax.stop_gradient
     out = _continuation(residual, (phi0, R0), ((sg(dA), z6), (sg(dB), z6)), 0.0, hi, _tol(opts.tol, sceneB.rod),
-                        opts, layout.zscale(sceneB.rod, dtype), symmetric=_conservative(sceneB), record=K, bounds=(lo, hi),
+                        opts, layout.zscale(sceneB.rod, dtype), symmetric=conservative_loads(sceneB), record=K, bounds=(lo, hi),
                         layout=layout)
     P = out["path"]
     n = jnp.minimum(P["count"], K)

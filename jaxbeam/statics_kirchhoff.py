@@ -92,7 +92,7 @@ def _stability_dense(residual, base, args, scene):
     """Smallest eigenvalue of the constrained tangent stiffness on the free dofs (dimensionless;
     the smallest real part for non-conservative loads): ``Zᵀ D K D Z`` with ``Z`` an orthonormal
     basis of the null space of ``G D`` (dense Jacobian and SVD, O(N³))."""
-    from .statics import _conservative
+    from .statics_base import conservative_loads
 
     n = base[0].shape[0]
     d0 = jnp.zeros((n, 9), base[0].dtype)
@@ -106,7 +106,7 @@ def _stability_dense(residual, base, args, scene):
     _, _, Vt = jnp.linalg.svd(G)
     Z = Vt[G.shape[0]:].T  # G has full row rank 3N on the free dofs when one end is free
     Kr = Z.T @ Kqq @ Z
-    if _conservative(scene):
+    if conservative_loads(scene):
         return jnp.linalg.eigvalsh(0.5 * (Kr + Kr.T))[0]
     ev = jax.pure_callback(lambda a: np.linalg.eigvals(a).real.min().astype(a.dtype),
                            jax.ShapeDtypeStruct((), Kr.dtype), Kr)
@@ -118,9 +118,9 @@ def _stability_kkt(residual, base, args, scene):
     the symmetric ``[D K D, D Gᵀ H c; c H G D, 0]`` (``H = diag(h_e)``, ``c = EI/ℓ²``; clamped dofs
     and the unused multiplier slot decoupled with unit diagonal), whose inertia less the 3N
     constraint rows is that of the reduced stiffness ``Zᵀ D K D Z`` (Haynsworth), and whose
-    shifted solves apply the reduced inverse: :func:`jaxbeam.statics._lowest_mode`."""
+    shifted solves apply the reduced inverse: :func:`jaxbeam.statics.lowest_mode`."""
     from .blocktri import BlockTridiagonal
-    from .statics import _conservative, _lowest_mode
+    from .statics_base import conservative_loads, lowest_mode
 
     n = base[0].shape[0]
     dtype = base[0].dtype
@@ -136,7 +136,7 @@ def _stability_kkt(residual, base, args, scene):
     unit = jax.vmap(jnp.diag)(1.0 - keep)  # the clamped rows δ = 0 keep their unit diagonal
     S = BlockTridiagonal(r[1:, :, None] * J.lower * c[:-1, None, :], r[:, :, None] * J.diag * c[:, None, :] + unit,
                          r[:-1, :, None] * J.upper * c[1:, None, :])
-    lam, _ = _lowest_mode(S, qj, qj, _conservative(scene), offset=int(g.sum()))
+    lam, _ = lowest_mode(S, qj, qj, conservative_loads(scene), offset=int(g.sum()))
     return lam
 
 
@@ -199,7 +199,7 @@ def solve_static_kirchhoff(scene, phi0, R0, *, start_factor, load_factor, t, tol
     """The constrained static solve behind :func:`jaxbeam.solve_static` (see the module
     docstring); returns the fields of :class:`~jaxbeam.StaticResult` as a tuple. ``dense``: the
     stability by a dense eigendecomposition instead of the O(N) inertia and subspace iteration."""
-    from .statics import scaled_scene
+    from .statics_base import scaled_scene
 
     dtype = scene.rod.dtype
     sf, lf = jnp.asarray(start_factor, dtype), jnp.asarray(load_factor, dtype)
@@ -215,13 +215,13 @@ def static_result_kirchhoff(scene, init, *, load_factor, start_factor, t, tol, m
     """:func:`jaxbeam.solve_static` for a constrained scene: load continuation only
     (``continuation="arclength"`` and ``branch="stable"`` are refused with that reason);
     ``throw``: raise :class:`~jaxbeam.StaticSolveError` if it does not converge."""
-    from .statics import StaticResult, _raise, _start
+    from .statics_base import StaticResult, raise_if_unconverged, start_configuration
 
     if continuation != "load":
         raise ValueError("continuation: the Kirchhoff (constrained) static solve supports only continuation='load'")
     if branch != "path":
         raise ValueError("branch: the Kirchhoff (constrained) static solve supports only branch='path'")
-    phi0, R0 = _start(scene, init, t)
+    phi0, R0 = start_configuration(scene, init, t)
     if start_factor is None:
         start_factor = 0.0 if init is None else load_factor
     K.check_constraint(scene, RodState(phi0, R0, jnp.zeros_like(phi0), jnp.zeros_like(phi0)), rtol=1e-6)
@@ -230,5 +230,5 @@ def static_result_kirchhoff(scene, init, *, load_factor, start_factor, t, tol, m
                                  min_step=min_step, stability=stability, dense=dense)
     res = StaticResult(*out)
     if throw:
-        _raise(res, "solve_static")
+        raise_if_unconverged(res, "solve_static")
     return res

@@ -132,7 +132,7 @@ from functools import partial as _partial
 
 import numpy as _np
 
-from ..blocktri import _BlockLU, _factor, _substitute, assemble_block_tridiagonal, block_tridiagonal_solve
+from ..blocktri import BlockLU, block_factor, block_substitute, assemble_block_tridiagonal, block_tridiagonal_solve
 from ..newton import NEWTON_SOLUTION, NewtonStats
 
 
@@ -172,7 +172,7 @@ def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_
     inf = jnp.asarray(jnp.inf, dtype)
 
     def factor_at(x):
-        return _factor(assemble_block_tridiagonal(lambda d: residual(d, args), x), lin_rtol)
+        return block_factor(assemble_block_tridiagonal(lambda d: residual(d, args), x), lin_rtol)
 
     def cond(c):
         x, k, ka, dn, done, lin, att, f, stale, dn_prev = c
@@ -187,7 +187,7 @@ def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_
             f, ok_f = factor_at(x)
             fresh = jnp.asarray(True)
         r = residual(x, args)
-        dx = _substitute(f, -r)
+        dx = block_substitute(f, -r)
         ok = ok_f & jnp.all(jnp.isfinite(dx))
         dx = jnp.where(ok, dx, 0.0)
         dn = _wnorm_max(dx, w)
@@ -218,7 +218,7 @@ def _increment_loop(residual, x0s, args, w, rtol, atol, max_iter, ls_steps, lin_
             a = jnp.where(i == 0, a, 0.5 * a)
             rb = residual(x + a * dx, args)
             if natural:
-                db = _substitute(f, -rb)
+                db = block_substitute(f, -rb)
                 nb = jnp.sqrt(jnp.sum((db * w) ** 2))
                 acc = jnp.isfinite(nb) & (nb <= (1.0 - 0.25 * a) * n2)
             else:
@@ -323,4 +323,4 @@ def newton_increment(residual, x0, args, weights, *, rtol=1e-10, atol=1e-12, max
 def empty_factors(n, b, dtype):
     """Placeholder block-LU factors (n blocks of size b) marked invalid: ``(factors, False)``."""
     z = jnp.zeros((n, b, b), dtype)
-    return _BlockLU(z, z, jnp.zeros((n, b), jnp.int32), z), jnp.asarray(False)
+    return BlockLU(z, z, jnp.zeros((n, b), jnp.int32), z), jnp.asarray(False)
