@@ -36,7 +36,8 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxbeam as jb  # noqa: E402
-from jaxbeam.contact import Contact, Friction, feeder_reaction  # noqa: E402
+from jaxbeam.contact import Contact, Friction  # noqa: E402
+from jaxbeam.diagnostics import feeder_reaction  # noqa: E402
 from jaxbeam.obstacles import HalfSpace, Tube  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,7 +13,7 @@ shooting fold), and a mesh too coarse for its curvature (must be detected).
 
 Writes ``benchmarks/results/hard_cases.json`` (or PATH; each record with a ``detail`` dict) and a
 Markdown table beside it (``hard_cases.md``). ``--quick`` runs float32 only on the cases of the
-README's float32 table."""
+float32 table of the manual's performance page."""
 
 import argparse
 import json
@@ -453,7 +453,7 @@ CASES = [
 ]
 
 
-# --quick (< 5 min on 2 cores, where compilation dominates): float32 only for the cases of the README's
+# --quick (< 5 min on 2 cores, where compilation dominates): float32 only for the cases of the manual's
 # float32 table; the full run does float32 on every case
 QUICK_FLOAT64_ONLY = {"N_1000", "stiff_wire_EAl2_EI_1.6e8", "soft_rod_E10kPa_static", "euler_buckling_onset",
                       "euler_postbuckled_1.5Pcr", "snap_through_fold_static", "snap_through_ramped_field",

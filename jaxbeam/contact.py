@@ -56,7 +56,7 @@ import numpy as np
 
 from ._checks import check_nonnegative, check_positive, concrete
 from .lie import mtv, mv
-from .obstacles import AbstractObstacle, _safe_unit
+from .obstacles import AbstractObstacle, safe_unit
 
 __all__ = [
     "Contact",
@@ -66,7 +66,6 @@ __all__ = [
     "friction_forces",
     "contact_gaps",
     "check_penetration",
-    "feeder_reaction",
 ]
 
 
@@ -202,20 +201,20 @@ def friction_forces(contact, rod, phi, R, v, omega, t):
     r = contact.element_radius(phi.shape[0] - 1)
     ws = mv(R, omega)  # spatial angular velocities
     chord = phi[1:] - phi[:-1]
-    e = _safe_unit(chord)
+    e = safe_unit(chord)
     mu_a, mu_t, vs = (jnp.asarray(fr.axial, dtype), jnp.asarray(fr.transverse, dtype),
                       jnp.asarray(fr.stick_velocity, dtype))
 
     def point(o, pa, pb, va, vb, wa, wb, ej, rj, sg):
         x = (1 - sg) * pa + sg * pb
         d, n = jax.value_and_grad(o.distance)(x, t)
-        n = _safe_unit(n)  # zero on a lumen's axis (no contact there)
+        n = safe_unit(n)  # zero on a lumen's axis (no contact there)
         fn = _penalty_force(rj - d, contact.stiffness, contact.width)
         c = -rj * n  # surface point relative to the centreline
         vc = (1 - sg) * va + sg * vb + jnp.cross((1 - sg) * wa + sg * wb, c) - o.velocity(x + c, t)
         vt = vc - jnp.dot(vc, n) * n
         a = ej - jnp.dot(ej, n) * n
-        a = _safe_unit(a)
+        a = safe_unit(a)
         va_ = jnp.dot(vt, a)
         vp = vt - va_ * a
         F = -fn * (mu_a * va_ / jnp.sqrt(va_ * va_ + vs * vs) * a + mu_t * vp / jnp.sqrt(jnp.sum(vp * vp) + vs * vs))
@@ -256,25 +255,3 @@ def check_penetration(contact, phi, t=0.0):
             f"the rod starts inside an obstacle: element {j} penetrates obstacle {o} ({name}) by "
             f"{depth[o, j]:.4g} m (its radius is {r[j]:.4g} m; allowed {contact.max_initial_penetration:g} × radius). "
             "Move the rod or the obstacle so that the rod starts in free space.")
-
-
-def feeder_reaction(scene, state, t, acceleration=None, end="left"):
-    """Force (spatial, N) and torque (spatial, N·m) that a clamp (a feeder) exerts on the rod's
-    end node: ``m a − f`` and ``R(J ω̇ + ω × Jω − τ)`` with the node's applied forces ``f, τ``
-    (elastic, contact, gravity, field, loads) and dissipative forces at the state; ``acceleration``
-    (6,) = (a, ω̇_body) of the node (default zero: the quasi-static reaction). The insertion force
-    along the rod axis ``x₀`` is ``force · R[:, 0]`` of the end."""
-    from .energy import applied_forces
-    from .integrators._common import rayleigh_forces
-
-    j = 0 if end == "left" else -1
-    f, tau = applied_forces(scene, state.phi, state.R, t)
-    fd, td = rayleigh_forces(scene, state.phi, state.R, state.v, state.omega)
-    rod = scene.rod
-    m = rod.node_mass()[j]
-    J = rod.node_inertia()[j]
-    acc = jnp.zeros(6, state.phi.dtype) if acceleration is None else jnp.asarray(acceleration, state.phi.dtype)
-    w = state.omega[j]
-    F = m * acc[:3] - f[j] - fd[j]
-    T = J * acc[3:] + jnp.cross(w, J * w) - tau[j] - td[j]
-    return F, state.R[j] @ T

@@ -7,11 +7,13 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .energy import elastic_energy, gravity_energy, internal_forces, kinetic_energy, magnetic_energy
+from .energy import applied_forces, elastic_energy, gravity_energy, internal_forces, kinetic_energy, magnetic_energy
+from .integrators._common import rayleigh_forces
 from .lie import mv
 from .scene import RodState, Scene
 
 __all__ = [
+    "feeder_reaction",
     "Energies",
     "energies",
     "field_power",
@@ -95,3 +97,22 @@ def momentum_scales(scene: Scene, state: RodState):
 def deformed_length(state: RodState):
     """Length of the deformed centreline Σ|φ_{j+1} − φ_j| (3.24)."""
     return jnp.sum(jnp.linalg.norm(state.phi[1:] - state.phi[:-1], axis=-1))
+
+
+def feeder_reaction(scene, state, t, acceleration=None, end="left"):
+    """Force (spatial, N) and torque (spatial, N·m) that a clamp (a feeder) exerts on the rod's
+    end node: ``m a − f`` and ``R(J ω̇ + ω × Jω − τ)`` with the node's applied forces ``f, τ``
+    (elastic, contact, gravity, field, loads) and dissipative forces at the state; ``acceleration``
+    (6,) = (a, ω̇_body) of the node (default zero: the quasi-static reaction). The insertion force
+    along the rod axis ``x₀`` is ``force · R[:, 0]`` of the end."""
+    j = 0 if end == "left" else -1
+    f, tau = applied_forces(scene, state.phi, state.R, t)
+    fd, td = rayleigh_forces(scene, state.phi, state.R, state.v, state.omega)
+    rod = scene.rod
+    m = rod.node_mass()[j]
+    J = rod.node_inertia()[j]
+    acc = jnp.zeros(6, state.phi.dtype) if acceleration is None else jnp.asarray(acceleration, state.phi.dtype)
+    w = state.omega[j]
+    F = m * acc[:3] - f[j] - fd[j]
+    T = J * acc[3:] + jnp.cross(w, J * w) - tau[j] - td[j]
+    return F, state.R[j] @ T

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from ._checks import check_nonnegative, check_positive
-from .obstacles import _norm, _safe_unit
+from .obstacles import safe_norm, safe_unit
 
 __all__ = ["Fluid", "fluid_drag_forces", "buoyancy_energy", "buoyancy_forces", "slender_body_coefficients",
            "BLOOD_DENSITY", "BLOOD_VISCOSITY"]
@@ -118,12 +118,12 @@ def fluid_drag_forces(fluid, rod, phi, v, t):
         tt = jnp.asarray(t, dtype)
         w = w - jax.vmap(lambda x: jnp.asarray(fluid.flow(x, tt), dtype))(xm)
     chord = phi[1:] - phi[:-1]
-    e = _safe_unit(chord)
+    e = safe_unit(chord)
     wt = jnp.sum(w * e, -1, keepdims=True) * e
     wn = w - wt
     f = -ct * wt - cn * wn
     if not (isinstance(fluid.drag_coefficient, (int, float)) and fluid.drag_coefficient == 0):
-        f = f - (fluid.density * fluid.drag_coefficient * a)[:, None] * _norm(wn)[:, None] * wn
+        f = f - (fluid.density * fluid.drag_coefficient * a)[:, None] * safe_norm(wn)[:, None] * wn
     fe = 0.5 * rod.h[:, None] * f
     z = jnp.zeros((1, 3), dtype)
     return jnp.concatenate([fe, z]) + jnp.concatenate([z, fe])

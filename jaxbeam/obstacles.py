@@ -6,7 +6,7 @@ Every obstacle is an ``eqx.Module`` with ``distance(x, t)`` for one point ``x`` 
 gradient (the outward normal of the free space near the surface) and ``velocity(x, t)`` the
 velocity of the obstacle's material at ``x`` (zero unless it moves). Every array field is a
 differentiable design variable (a wall radius, a plane's height). Norms are guarded at zero
-(:func:`_norm`), so values and gradients are finite everywhere: on a tube's axis, at a sphere's
+(:func:`safe_norm`), so values and gradients are finite everywhere: on a tube's axis, at a sphere's
 centre, on a capsule's segment.
 
 Solids: :class:`HalfSpace`, :class:`Sphere`, :class:`Capsule`, :class:`Cylinder` (finite, flat
@@ -48,17 +48,17 @@ __all__ = [
 ]
 
 
-def _norm(v):
+def safe_norm(v):
     """|v| with a zero (not NaN) gradient at v = 0 (the double-``where`` guard)."""
     s = jnp.sum(v * v, -1)
     pos = s > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
 
 
-def _safe_unit(v):
+def safe_unit(v):
     """``v/|v|``, and 0 with a zero derivative at ``v = 0`` (double ``where``: a guard such as
     ``v/max(|v|, tiny)`` gives NaN derivatives there, since ``tiny²`` underflows)."""
-    n = _norm(v)[..., None]
+    n = safe_norm(v)[..., None]
     pos = n > 0
     return jnp.where(pos, v / jnp.where(pos, n, 1.0), 0.0)
 
@@ -92,7 +92,7 @@ def _unit(name, x):
     a = concrete(x)
     if a is not None and np.linalg.norm(a) == 0:
         raise ValueError(f"{name} must be a non-zero vector")
-    return x / _norm(x)
+    return x / safe_norm(x)
 
 
 def _segment(x, a, b):
@@ -100,7 +100,7 @@ def _segment(x, a, b):
     ab = b - a
     L2 = jnp.dot(ab, ab)
     s = jnp.clip(jnp.dot(x - a, ab) / jnp.where(L2 > 0, L2, 1.0), 0.0, 1.0)
-    return s, _norm(x - (a + s * ab))
+    return s, safe_norm(x - (a + s * ab))
 
 
 class AbstractObstacle(eqx.Module):
@@ -153,7 +153,7 @@ class Sphere(AbstractObstacle):
         self.radius = jnp.asarray(radius, self.centre.dtype)
 
     def distance(self, x, t):
-        return _norm(x - self.centre) - self.radius
+        return safe_norm(x - self.centre) - self.radius
 
 
 class Capsule(AbstractObstacle):
@@ -188,14 +188,14 @@ class Cylinder(AbstractObstacle):
 
     def distance(self, x, t):
         ab = self.b - self.a
-        L = _norm(ab)
+        L = safe_norm(ab)
         e = ab / L
         y = x - self.a
         z = jnp.dot(y, e)
-        rho = _norm(y - z * e)
+        rho = safe_norm(y - z * e)
         dr = rho - self.radius  # radial excess
         dz = jnp.abs(z - 0.5 * L) - 0.5 * L  # axial excess
-        outside = _norm(jnp.stack([jnp.maximum(dr, 0.0), jnp.maximum(dz, 0.0)]))
+        outside = safe_norm(jnp.stack([jnp.maximum(dr, 0.0), jnp.maximum(dz, 0.0)]))
         return outside + jnp.minimum(jnp.maximum(dr, dz), 0.0)
 
 
@@ -219,9 +219,9 @@ class Tube(AbstractObstacle):
     def distance(self, x, t):
         if self.capped:
             return self.radius - _segment(x, self.a, self.b)[1]
-        e = (self.b - self.a) / _norm(self.b - self.a)
+        e = (self.b - self.a) / safe_norm(self.b - self.a)
         y = x - self.a
-        return self.radius - _norm(y - jnp.dot(y, e) * e)
+        return self.radius - safe_norm(y - jnp.dot(y, e) * e)
 
 
 class TorusSection(AbstractObstacle):
@@ -265,7 +265,7 @@ class TorusSection(AbstractObstacle):
         th = jnp.where(safe, jnp.arctan2(jnp.where(safe, vm, 0.0), jnp.where(safe, um, 1.0)), 0.0)
         th = jnp.clip(th, -half, half) + half
         p = self.centre + self.bend_radius * (jnp.cos(th) * e1 + jnp.sin(th) * e2)
-        return self.radius - _norm(x - p)
+        return self.radius - safe_norm(x - p)
 
 
 class VesselTree(AbstractObstacle):

@@ -280,13 +280,13 @@ def _scan_steps(body, carry, n, checkpoint, remat_steps=False, keep=(NEWTON_SOLU
       reverse mode (memory ∝ √n; one extra forward rollout). ``remat_steps``: each step of a
       block is rematerialised too, keeping Newton
       solutions (and the values named in ``keep``), so a block's backward pass stores only the
-      step inputs and those (explicit step 3.4–4.9×, generalized-α 1.8–3× less memory, no
-      slower).
+      step inputs and those (several times less memory than storing a block's linearisations,
+      no slower).
 
     Both checkpoints sit inside a scan, which already keeps XLA from merging a rematerialised
     step with the forward pass, so they are built with ``prevent_cse=False`` (JAX's advice for
     this case): that lets XLA hoist loop-invariant work, such as the lumped masses, out of the
-    recomputed steps (explicit step, √-blocks: 2–4 % faster gradients).
+    recomputed steps.
 
     ``after(c, extra) -> (c, extra)``: applied after every step outside the step's checkpoint,
     on the carry ``(c, extra)`` (the save buffers of a rollout with traced save steps: linear

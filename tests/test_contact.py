@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam.contact import Contact, Friction, check_penetration, contact_forces, feeder_reaction
+from jaxbeam.contact import Contact, Friction, contact_forces
+from jaxbeam.diagnostics import feeder_reaction
 from jaxbeam.obstacles import (Capsule, Complement, Cylinder, HalfSpace, Intersection, Moving, Sphere, TorusSection,
                                Tube, Union, VesselTree)
 

@@ -132,8 +132,8 @@ class ExplicitLGVI(AbstractIntegrator):
     #: one, unchanged).
     compensated: bool | None = None
     #: Inside a √-block a recomputed step also keeps the strain map's logarithms θ and half
-    #: rotations exp(θ/2) (3 + 9 numbers per element): its gradient ran 3–6 % faster for about
-    #: 20 % more memory (N = 10, 40 and 160, same-process A/B on one core; README, Gradients).
+    #: rotations exp(θ/2) (3 + 9 numbers per element): a faster gradient for about 20 % more
+    #: memory (the gradient records in benchmarks/results).
     remat_keep: ClassVar[tuple[str, ...]] = (NEWTON_SOLUTION, STRAIN_GEOMETRY)
     #: An unconverged step is the per-node rotation update's (Cayley) solve.
     unconverged_result: ClassVar = RESULTS.rotation_unconverged
