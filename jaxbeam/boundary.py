@@ -15,7 +15,8 @@ with the section they act on. Every load takes an optional time factor ``scale(t
 from __future__ import annotations
 
 import abc
-from typing import Callable, ClassVar
+from collections.abc import Callable
+from typing import ClassVar
 
 import equinox as eqx
 import jax

@@ -19,7 +19,7 @@ time). All arrays (geometry and currents) are differentiable design variables.
 from __future__ import annotations
 
 import abc
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax

@@ -7,7 +7,14 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .energy import applied_forces, elastic_energy, gravity_energy, internal_forces, kinetic_energy, magnetic_energy
+from .energy import (
+    applied_forces,
+    elastic_energy,
+    gravity_energy,
+    internal_forces,
+    kinetic_energy,
+    magnetic_energy,
+)
 from .integrators._common import rayleigh_forces
 from .lie import mv
 from .scene import RodState, Scene

@@ -9,7 +9,7 @@ All array fields are differentiable design variables.
 from __future__ import annotations
 
 import abc
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax

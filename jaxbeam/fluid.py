@@ -25,7 +25,7 @@ The flow ``u(x, t)`` is a user function (pulsatile flow: a function of ``t``), s
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax

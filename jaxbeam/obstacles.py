@@ -21,7 +21,7 @@ space: the inside of a sphere as a bowl), and :class:`Moving` (a rigid motion ``
 from __future__ import annotations
 
 import abc
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax

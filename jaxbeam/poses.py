@@ -9,7 +9,7 @@ plain differentiable arrays — design variables of a gradient loop (a magnet on
 from __future__ import annotations
 
 import abc
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax

@@ -340,7 +340,7 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
     import jax.numpy as jnp
 
     from .scenefile import SceneSpec, dumps_scene, load_scene, loads_scene
-    from .simulate import Solution, init_aux, check_solution, rollout_saves
+    from .simulate import Solution, check_solution, init_aux, rollout_saves
 
     t_start = time.perf_counter()
     if not isinstance(spec, SceneSpec):

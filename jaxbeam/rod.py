@@ -19,7 +19,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._checks import check_finite, check_nonnegative, check_positive, check_rotations, concrete
+from ._checks import (
+    check_finite,
+    check_nonnegative,
+    check_positive,
+    check_rotations,
+    concrete,
+)
 from .lie import exp_so3, log_so3, mm, mtm, mtv
 from .xla_options import jit
 

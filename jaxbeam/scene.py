@@ -15,11 +15,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import check_finite, check_nonnegative, check_rotations
-from .constraints import Inextensible
 from .boundary import AbstractBoundary, AbstractLoad, Clamped, Free
+from .constraints import Inextensible
 from .contact import Contact, check_penetration
-from .fluid import Fluid
 from .fields import AbstractField
+from .fluid import Fluid
 from .rod import Rod
 
 __all__ = ["Scene", "RodState", "KelvinVoigt", "Drag"]

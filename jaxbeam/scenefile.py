@@ -276,11 +276,11 @@ class SceneSpec:
         return copy.deepcopy(self.data)
 
     @classmethod
-    def from_dict(cls, d: dict, source="scene") -> "SceneSpec":
+    def from_dict(cls, d: dict, source="scene") -> SceneSpec:
         """Validate a plain dict (the parsed file) and return the normalised spec."""
         return cls(_validate(d, source))
 
-    def replace(self, **paths) -> "SceneSpec":
+    def replace(self, **paths) -> SceneSpec:
         """A re-validated copy with keys changed: ``spec.replace(**{"rod.n_elements": 5})``."""
         d = self.to_dict()
         for path, v in paths.items():
@@ -832,7 +832,14 @@ def _build(d, dtype=None, scene_only=False):
     from . import boundary as B
     from . import fields as Fm
     from .constraints import Inextensible
-    from .rod import CircularSection, Material, RectangularSection, Rod, TubeSection, arc_centreline
+    from .rod import (
+        CircularSection,
+        Material,
+        RectangularSection,
+        Rod,
+        TubeSection,
+        arc_centreline,
+    )
     from .scene import Drag, KelvinVoigt, Scene
 
     r = d["rod"]

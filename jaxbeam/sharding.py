@@ -30,7 +30,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from .xla_options import filter_jit
 
@@ -175,7 +176,7 @@ class ShardedMap:
         padded, _ = self.prepare(batch)
         return self._run.lower(padded)
 
-    def compile(self, batch) -> "CompiledShardedMap":
+    def compile(self, batch) -> CompiledShardedMap:
         """Compile ahead of time for batches shaped like ``batch``: the result is called like the
         ``ShardedMap`` and has ``memory_analysis()`` / ``cost_analysis()`` of the executable
         (on CPU and GPU, figures per device: each device holds ``padded_size(B) / n_devices``

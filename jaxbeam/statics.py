@@ -85,9 +85,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .blocktri import BlockTridiagonal, block_factor, block_substitute, assemble_block_tridiagonal, block_tridiagonal_solve
 from ._checks import concrete
+from .blocktri import (
+    BlockTridiagonal,
+    assemble_block_tridiagonal,
+    block_factor,
+    block_substitute,
+    block_tridiagonal_solve,
+)
 from .energy import applied_forces, internal_forces
+from .lie import exp_so3
+from .scene import RodState, Scene
 from .statics_base import (
     StaticPath,
     StaticResult,
@@ -98,8 +106,6 @@ from .statics_base import (
     scaled_scene,
     start_configuration,
 )
-from .lie import exp_so3
-from .scene import RodState, Scene
 from .xla_options import filter_jit
 
 __all__ = [

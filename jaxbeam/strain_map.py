@@ -36,7 +36,18 @@ import jax
 import jax.numpy as jnp
 from jax.ad_checkpoint import checkpoint_name
 
-from .lie import dexp_inv_coefficient, exp_coefficients, exp_so3, hat, log_so3, mm, mtm, mtv, mv, small_angle_threshold
+from .lie import (
+    dexp_inv_coefficient,
+    exp_coefficients,
+    exp_so3,
+    hat,
+    log_so3,
+    mm,
+    mtm,
+    mtv,
+    mv,
+    small_angle_threshold,
+)
 
 #: Name of the strain map's logarithms θ and half rotations E = exp(θ/2) (the transcendental part
 #: of :func:`strain_geometry`), so that a rematerialised step can keep them

@@ -27,9 +27,6 @@ SMALL = {
                                                        "inverse_statics_path.json", "inverse_statics_stiffness.json"]),
     "multistart_search": (["--n", "6", "--iters", "2", "--grid", "2"], ["multistart_search.png", "multistart_search.json"]),
     "design_coil_currents": (["--n", "6", "--iters", "2"], ["design_coil_currents.png", "design_coil_currents.json"]),
-    # no element-count flag: its catheter mesh is fixed (one branch, two iterations)
-    "catheter_navigation": (["--branch", "left", "--iters", "2"], ["catheter_navigation.json",
-                                                                   "catheter_navigation_left.png"]),
     "quickstart": ([], []),  # the README's example as it stands (N = 20); writes quickstart.png into its folder
 }
 

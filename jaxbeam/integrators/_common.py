@@ -132,7 +132,13 @@ from functools import partial as _partial
 
 import numpy as _np
 
-from ..blocktri import BlockLU, block_factor, block_substitute, assemble_block_tridiagonal, block_tridiagonal_solve
+from ..blocktri import (
+    BlockLU,
+    assemble_block_tridiagonal,
+    block_factor,
+    block_substitute,
+    block_tridiagonal_solve,
+)
 from ..newton import NEWTON_SOLUTION, NewtonStats
 
 
