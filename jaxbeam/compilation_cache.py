@@ -9,7 +9,7 @@ this on when it is first imported, in a folder of the user's cache directory:
 * ``$JAXBEAM_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/jaxbeam/xla``, else ``~/.cache/jaxbeam/xla``;
 * nothing is changed when the user (or JAX's ``JAX_COMPILATION_CACHE_DIR``) already chose a
   cache folder, or when ``JAXBEAM_NO_COMPILATION_CACHE=1`` (the opt-out);
-* only programs that took at least ``min_compile_time_s`` to compile are written.
+* every compiled program is written (``min_compile_time_s`` raises the bar).
 
 The cache is a folder of files that may be deleted at any time (``jaxbeam.clear_compilation_cache``
 does it); a stale or foreign entry is never used, because its key includes everything that
@@ -44,14 +44,16 @@ def compilation_cache_dir() -> str | None:
     return jax.config.jax_compilation_cache_dir or None
 
 
-def enable_compilation_cache(path: str | os.PathLike | None = None, *, min_compile_time_s: float = 0.5,
+def enable_compilation_cache(path: str | os.PathLike | None = None, *, min_compile_time_s: float = 0.0,
                              force: bool = False) -> str | None:
     """Turn on JAX's persistent compilation cache in ``path`` (default :func:`default_cache_dir`).
 
     Without ``force`` it changes nothing when a cache folder is already configured or the opt-out
     variable ``JAXBEAM_NO_COMPILATION_CACHE`` is set, and returns the folder in use (or ``None``).
-    ``min_compile_time_s``: programs that compiled faster than this are not written (the disk
-    round trip would cost about as much as compiling them)."""
+    ``min_compile_time_s``: programs that compiled faster than this are not written. The default
+    writes every program: a jaxbeam run compiles a hundred or more small ones besides its
+    rollout (stability estimate, energies, set-up), and reading them back is several times
+    faster than compiling them again."""
     global _set_by_jaxbeam
     if not force:
         if os.environ.get(_OPT_OUT, "") not in ("", "0"):

@@ -21,7 +21,6 @@ CHILD = textwrap.dedent("""
     import jaxbeam as jb
     import jaxbeam.xla_options  # switches the cache on (or not), as any jaxbeam program does
     from jaxbeam import compilation_cache as cc
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # cache even tiny programs
     scene, _ = jb.case_scene("P1", 4)
     sol = jb.simulate(scene, jb.ExplicitLGVI(dt=1e-5), t1=1e-4)
     jax.block_until_ready(sol.tip)
