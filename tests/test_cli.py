@@ -61,6 +61,7 @@ def test_npz_fallback_matches(tiny, tmp_path):
         assert np.array_equal(a[k], b[k])
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_matches_uninterrupted(tiny, tmp_path):
     spec, scene_path, d, _ = tiny
     out, log = tmp_path / "killed.h5", tmp_path / "stderr.txt"
@@ -91,6 +92,7 @@ def test_sigkill_then_resume_matches_uninterrupted(tiny, tmp_path):
     assert run_to_file(spec, out, resume=True).complete
 
 
+@pytest.mark.slow
 def test_chunk_lengths_and_resume_leave_implicit_results_unchanged(tmp_path):
     """Generalized-α carries algorithmic accelerations between steps: chunked runs pass them from
     chunk to chunk (and a resume reads them from the file), so chunk lengths — fixed, adaptive or
@@ -233,6 +235,7 @@ def test_cli_failed_static_solve_names_the_options(tiny, capsys, monkeypatch):
     assert "raise_on_failure" not in err and "init=" not in err
 
 
+@pytest.mark.slow
 def test_cli_static_summary_results_and_pictures(tmp_path, capsys):
     """A cantilever under its weight (P1, N = 5): the summary's reaction at the clamp carries the
     whole weight m·g (force balance of the discrete rod) and the tip sags below the axis."""

@@ -62,6 +62,7 @@ def _strain_derivatives(phi, R, h, dphi, dth, nu, mu):
 SCALES = [0.0, 1e-9, 0.7, 0.95 * np.pi]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scale", SCALES)
 def test_pushforward_and_pullback_equal_automatic_derivatives(scale):
     n = 6
@@ -119,6 +120,7 @@ def _force_pairs(scene, phi, R, phi_p, R_p, t, dt, v, om):
     return pairs + [(de, de2), (dk, dk2), (fk, -gp), (tk, -gt)]
 
 
+@pytest.mark.slow
 def test_closed_form_forces_equal_energy_gradients():
     """Every force term (elastic with rest curvature, gravity, the field and field-gradient terms
     of a moving dipole plus uniform fields, Kelvin–Voigt damping and drag) against the automatic
@@ -160,6 +162,7 @@ def _design_rod(n):
                      kappa0=rod.kappa0 + 3.0 * jax.random.normal(k[3], (n, 3)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stretch", [True, False])
 @pytest.mark.parametrize("scale", SCALES)
 def test_tangent_stiffness_equals_energy_second_derivative(scale, stretch):
@@ -187,6 +190,7 @@ def test_tangent_stiffness_equals_energy_second_derivative(scale, stretch):
         np.testing.assert_allclose(a, b, atol=1e-11 * max(scale_b, float(jnp.max(jnp.abs(jnp.stack(ref))))))
 
 
+@pytest.mark.slow
 def test_strain_pullback_tangent_with_nonlinear_stress():
     """``strain_pullback_tangent`` with a stress that is not linear in the strains (so the stress
     increment is not the stress formula itself) against automatic differentiation."""
@@ -209,6 +213,7 @@ def test_strain_pullback_tangent_with_nonlinear_stress():
         np.testing.assert_allclose(a, b, atol=1e-12 * float(jnp.max(jnp.abs(b))))
 
 
+@pytest.mark.slow
 def test_tangent_stiffness_design_derivatives_and_second_order():
     """Derivatives of the forces along the design variables (C, K, rest strains, h) in forward and
     reverse mode, second derivatives in both nestings (reverse over forward and forward over

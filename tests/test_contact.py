@@ -94,6 +94,7 @@ def test_vessel_tree_joins_without_gaps_or_ridges():
 
 
 # --------------------------------------------------------------------------- statics
+@pytest.mark.slow
 def test_heavy_rod_touching_down_on_a_floor():
     """A heavy rod clamped horizontally at height H above a floor: the clamped span a touches down
     where the rod meets the floor tangentially with zero moment; small deflection theory gives
@@ -136,6 +137,7 @@ def incline_scene(alpha, vs=1e-4, n=4):
     return scene, rod.rest_phi.at[:, 2].set(R_ROD - p)
 
 
+@pytest.mark.slow
 def test_incline_sliding_and_sticking():
     """Sliding (tan α > μ): acceleration g(sin α − μ cos α). Sticking (tan α < μ): the regularised
     law creeps at the velocity where μN v/√(v² + v_s²) = mg sin α, v = v_s ρ/√(1 − ρ²) with
@@ -155,6 +157,7 @@ def test_incline_sliding_and_sticking():
     assert abs(creep - 1e-4 * rho / np.sqrt(1 - rho**2)) < 1e-2 * creep
 
 
+@pytest.mark.slow
 def test_friction_force_and_spin_torque_on_a_floor():
     """On a rod lying on a floor at its equilibrium penetration (normal force q per length):
     sliding axially gives −μ_a q L, spinning about its axis at ω (surface speed ωr ≫ v_s) gives
@@ -179,6 +182,7 @@ def test_friction_force_and_spin_torque_on_a_floor():
     assert float(jnp.sum(f * v) + jnp.sum(tau * w)) < 0
 
 
+@pytest.mark.slow
 def test_friction_derivatives_finite_on_a_lumen_axis():
     """A rod on a tube's axis (where the distance has no gradient): the friction forces and their
     derivatives along the configuration and the velocities, which a Newton Jacobian takes, are
@@ -212,6 +216,7 @@ def _fixed_step_rollout(scene, x0):
     return run
 
 
+@pytest.mark.slow
 def test_friction_converges_with_the_step_generalized_alpha():
     """Generalized-α with friction inside its Newton solve (normal force of the step's end
     configuration, not lagged): a rod sliding down the incline with a transverse initial velocity
@@ -268,6 +273,7 @@ def test_no_contact_compiles_the_same_step():
 
 
 # --------------------------------------------------------------------------- feeding
+@pytest.mark.slow
 def test_feeding_through_a_tube_insertion_force():
     """A rod lying on the lower wall of a straight horizontal tube is pushed in by its clamped end
     (``Clamped(motion=...)``: a feeder advancing at 1 cm/s after a smooth 10 ms start) and then
@@ -300,6 +306,7 @@ def _central(f, x, h):
     return (f(x + h) - f(x - h)) / (2 * h)
 
 
+@pytest.mark.slow
 def test_contact_equilibrium_gradient():
     """A magnetised cantilever clamped on the axis of a tube sags onto the wall under gravity
     while an upward field lifts its tip: the derivatives of the tip height with respect to the
@@ -325,6 +332,7 @@ def test_contact_equilibrium_gradient():
     assert abs(float(g[0])) > 0.1  # the wall radius moves the tip
 
 
+@pytest.mark.slow
 def test_contact_rollout_gradient():
     """The distance a rod slides down the incline in 4 ms, differentiated through the explicit
     rollout with respect to the axial friction coefficient and the contact stiffness, against
@@ -355,6 +363,7 @@ def test_contact_rollout_gradient():
 
 
 # --------------------------------------------------------------------------- fluid
+@pytest.mark.slow
 def test_terminal_velocity_broadside_and_end_on():
     """A free rod sinking in a viscous fluid (ρ_f = 1260 kg/m³, μ = 1 Pa·s: glycerol) reaches the
     terminal velocity where weight less buoyancy, (ρ − ρ_f) A g per length, balances the drag:

@@ -50,6 +50,7 @@ def _midpoint(scene, dt, n):
     return s, ok
 
 
+@pytest.mark.slow
 def test_midpoint_converges_to_diffrax_at_second_order(ramp_case):
     scene, ref, L = ramp_case
     ns = (20, 40, 80)

@@ -18,6 +18,7 @@ def energy_series(scene, sol):
     return jax.vmap(lambda s, t: jb.energies(scene, s, t).total)(sol.states, sol.ts)
 
 
+@pytest.mark.slow
 def test_energy_error_second_order_and_bounded():
     scene, c = p1(10)
     mgl = float(jnp.sum(scene.rod.node_mass())) * 9.81 * c["length_m"]
@@ -32,6 +33,7 @@ def test_energy_error_second_order_and_bounded():
     assert np.all(np.abs(orders - 2) < 0.2), (errs, orders)
 
 
+@pytest.mark.slow
 def test_no_secular_energy_drift_over_1e5_steps():
     scene, c = p1(8)
     mgl = float(jnp.sum(scene.rod.node_mass())) * 9.81 * c["length_m"]
@@ -58,6 +60,7 @@ def bent_spinning_state(scene):
     return jb.RodState(phi, R, v, omega)
 
 
+@pytest.mark.slow
 def test_free_rod_conserves_momenta():
     rod = soft_rod(12)
     scene = jb.Scene(rod, left=jb.Free(), right=jb.Free())
@@ -72,6 +75,7 @@ def test_free_rod_conserves_momenta():
     assert float(jnp.max(jnp.abs(sol.states.phi[-1] - x0.phi))) > 1e-3
 
 
+@pytest.mark.slow
 def test_time_varying_field_power_balance():
     rod = soft_rod(8, mu=1e5 * np.pi * 1e-6)
     Om = 40.0
@@ -91,6 +95,7 @@ def test_time_varying_field_power_balance():
     assert 3.0 < mismatch[0] / mismatch[1] < 5.0, mismatch
 
 
+@pytest.mark.slow
 def test_order_two_in_dt_and_h():
     # dt: tip of P1 (N = 10) at t = 0.01 s; Richardson ratios of successive differences (steps
     # small against the highest excited mode, ω_max·dt ≤ 0.6, to be in the asymptotic range)
@@ -142,6 +147,7 @@ def _mode1_state(rod, L, amplitude):
     return jb.RodState(jnp.asarray(phi), R, jnp.zeros_like(phi), jnp.zeros_like(phi))
 
 
+@pytest.mark.slow
 def test_first_frequency_timoshenko():
     n = 20
     scene, c = p1(n)
@@ -167,6 +173,7 @@ def test_first_frequency_timoshenko():
     assert rel < 5e-3, (2 * np.pi / period, w_ref, rel)
 
 
+@pytest.mark.slow
 def test_kelvin_voigt_modal_damping_ratio():
     """Stiffness-proportional Kelvin–Voigt damping ``F = αC, G = αK`` gives every mode of the
     linearised discrete rod the damping ratio ``ζ = αω/2`` exactly (the damping matrix is α times
@@ -199,6 +206,7 @@ def test_kelvin_voigt_modal_damping_ratio():
     assert abs(zeta_meas - zeta) < 0.05 * zeta  # and ω is near the Euler–Bernoulli estimate
 
 
+@pytest.mark.slow
 def test_static_deflection_under_small_distributed_load():
     n = 20
     scene, c = p1(n)
@@ -227,6 +235,7 @@ def test_magnetic_torque_sign_and_magnitude():
     assert float(sol.tip[-1, 2]) > 1e-4  # bends toward +z
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("aligned", [True, False])
 def test_free_magnetic_rod_aligned_stable_antialigned_unstable(aligned):
     mu = 1e5 * np.pi * 1e-6
@@ -284,6 +293,7 @@ def test_forces_and_torques_match_finite_differences():
             np.testing.assert_allclose(-dtp, tau[j, k], rtol=1e-6, atol=1e-8 * float(jnp.max(jnp.abs(tau))))
 
 
+@pytest.mark.slow
 def test_float32_close_to_float64():
     L = 0.05
     tips = {}
@@ -295,6 +305,7 @@ def test_float32_close_to_float64():
     assert np.linalg.norm(tips[jnp.float32] - tips[jnp.float64]) < 2e-3 * L
 
 
+@pytest.mark.slow
 def test_vmap_over_scenes_equals_loop():
     Es = jnp.array([3e6, 5e6, 8e6])
 
@@ -308,6 +319,7 @@ def test_vmap_over_scenes_equals_loop():
     np.testing.assert_allclose(batched, looped, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_dt_above_stability_estimate_is_reported():
     scene, _ = p1(50)
     with pytest.raises(ValueError, match=r"stability estimate dt_max = 1\.[0-9]+e-05"):
@@ -333,6 +345,7 @@ def test_moving_base_follows_prescribed_motion():
     np.testing.assert_allclose(sol.states.omega[-1, 0], [0, 0, 0.1], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_mesh_too_coarse_is_reported():
     # a full roll-up (M = 2πEI/ℓ) on two elements needs relative rotations of π between neighbours
     rod = soft_rod(2)

@@ -63,6 +63,7 @@ def test_float64_step_unchanged():
     np.testing.assert_allclose(comp.states.R, plain.states.R, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_compensated_chunks_chain_and_differentiate():
     """The Compensation in the aux carries across chunks (kill-and-resume chains chunks with the
     returned aux), holding at most half an ulp of the state; a √-checkpointed float32 gradient

@@ -31,6 +31,7 @@ def derivs():
     return forward_and_reverse(lambda p, v: loss(p, v))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", list(P0) + ["initial_velocity"])
 def test_rollout_gradient_matches_fd(derivs, family):
     check_design_derivatives(derivs, family, family)

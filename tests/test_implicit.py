@@ -35,6 +35,7 @@ def _p1_small(n=6):
     return jb.Scene(soft_rod(n), gravity=jnp.array([0.0, 0.0, -9.81]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["genalpha", "midpoint"])
 def test_second_order_convergence(kind):
     scene = _p1_small()
@@ -52,6 +53,7 @@ def test_second_order_convergence(kind):
     assert d[-1] < 1e-5 * 0.05
 
 
+@pytest.mark.slow
 def test_midpoint_conserves_momenta_on_free_rod():
     rod = soft_rod(8)
     scene = jb.Scene(rod, left=jb.Free(), right=jb.Free())
@@ -146,6 +148,7 @@ def test_impossible_step_raises_nonconvergence():
     assert int(sol.unconverged_step) == 1 and not bool(sol.converged[-1])
 
 
+@pytest.mark.slow
 def test_genalpha_large_steps_on_stiff_guidewire():
     """G1-like nitinol wire (N = 6): generalized-α at a step set by the bending physics, ≥ 1000×
     the explicit stability limit, converges every step and its tip at t_end agrees with a

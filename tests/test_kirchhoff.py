@@ -54,6 +54,7 @@ def _mp(dt):
     return ImplicitMidpoint(jnp.asarray(dt))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["genalpha", "midpoint"])
 def test_length_preserved_and_second_order(kind):
     """The constraint (hence the length (3.24)) holds to solver tolerance at every step, and the
@@ -111,6 +112,7 @@ def test_midpoint_energy_bounded_second_order():
     assert 3.0 < errs[0] / errs[1] < 5.0, errs
 
 
+@pytest.mark.slow
 def test_gradient_through_constrained_rollout_matches_fd():
     """d(tip height after 200 genalpha steps)/d(bending and torsion stiffness scale) in reverse
     mode (the transpose of the IFT tangent through the saddle-point Newton) against central

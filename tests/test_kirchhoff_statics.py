@@ -4,6 +4,7 @@ multiplier as the internal force, the limit of the full model, Euler buckling, I
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxbeam as jb
 from helpers import rk4
@@ -47,6 +48,7 @@ def loaded(n, alpha, **kw):
     return jb.Scene(r, loads=(jb.EndForce(jnp.array([0.0, 0.0, -alpha * EI / L**2])),), constraint=jb.Inextensible(), **kw)
 
 
+@pytest.mark.slow
 def test_tip_load_matches_inextensible_elastica_second_order():
     """PL²/EI = 10: tip against the inextensible elastica, order 2 in h; the length (3.24) is
     exact; the multiplier is the internal force (R n = −P e_z... the tip load, in every element).
@@ -94,6 +96,7 @@ def test_euler_buckling_of_the_constrained_column():
     assert float(below.stability) > 0 > float(above.stability), (below.stability, above.stability)
 
 
+@pytest.mark.slow
 def test_ift_derivative_of_constrained_equilibrium():
     """d(tip z)/d(EI scale) by the implicit function theorem against central differences."""
     sc = loaded(8, 5.0)

@@ -64,6 +64,7 @@ def test_batched_products_equal_einsum_with_their_derivatives():
             np.testing.assert_allclose(g1, g2, rtol=1e-13, atol=1e-13)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("t", ANGLES)
 def test_exp_value_and_tangent(t):
     th = jnp.asarray(AXIS * t)
@@ -77,6 +78,7 @@ def test_exp_value_and_tangent(t):
     assert np.all(np.isfinite(jax.hessian(lambda x: jnp.sum(lie.exp_so3(x)[0]))(th)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("t", ANGLES)
 def test_log_value_and_tangent(t):
     th = AXIS * t
@@ -133,6 +135,7 @@ def test_cayley_roundtrip_and_orthogonal():
     np.testing.assert_allclose(np.linalg.norm(th, axis=-1), 2 * np.arctan(np.linalg.norm(f, axis=-1)), rtol=1e-10)
 
 
+@pytest.mark.slow
 def test_float32_finite_near_identity_and_half_turn():
     for t in [0.0, 1e-9, 1e-4, np.pi - 1e-3]:
         th = jnp.asarray(AXIS * t, jnp.float32)

@@ -90,6 +90,7 @@ def test_loop_on_axis_and_off_axis_against_magpylib():
     assert rel(field_at(tilted, pts), magpy_B(src, pts)) < 1e-14
 
 
+@pytest.mark.slow
 def test_loop_smooth_on_and_near_axis():
     """First and second derivatives of the loop field on its axis (where the exact expression in
     r has 0/0 derivatives) are finite and match central differences, and value and Jacobian are
@@ -117,6 +118,7 @@ def test_loop_smooth_on_and_near_axis():
     assert np.all(np.isfinite(np.asarray(eqx.filter_jit(jax.jacfwd(loop.unit_field))(jnp.zeros(3)))))
 
 
+@pytest.mark.slow
 def test_helmholtz_and_maxwell_pairs():
     """Helmholtz pair: B(0) = (4/5)^{3/2} μ₀NI/R, with ∂²B_z/∂z² = 0 there, so the deviation
     along the axis is fourth order in z. Maxwell pair: B(0) = 0 and ∂B_z/∂z = 3μ₀NIR²d/(R²+d²)^{5/2}
@@ -232,6 +234,7 @@ def test_magnets_dipole_limit():
     assert rel(field_at(s, pts), dip) < 1e-15
 
 
+@pytest.mark.slow
 def test_magnet_gradient_wrt_position_on_axis():
     """The gradient of a cylinder magnet's field with respect to its position at a point on its
     axis (NaN in a naive implementation) is finite and matches central differences; also for a
@@ -404,6 +407,7 @@ def elastica_scene(n):
     return jb.Scene(rod, field=jb.UniformField(b * jnp.array([np.cos(EL_BETA), np.sin(EL_BETA), 0.0])))
 
 
+@pytest.mark.slow
 def test_tip_magnet_cantilever_against_elastica():
     """A cantilever with a rigid-ish (10× stiffer) tip magnet in a uniform field: tip position
     against the shooting solution of the elastica with the magnet's field couple, converging
@@ -435,6 +439,7 @@ def fd(f, x, d, e):
     return float((f(x + e * d) - f(x - e * d)) / (2 * e))
 
 
+@pytest.mark.slow
 def test_gradients_against_central_differences():
     """Magnetic energy and a force component of a bent magnet-tipped rod, differentiated w.r.t.
     coil currents, an external magnet's position and orientation, and the device magnet's arc

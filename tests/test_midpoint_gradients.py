@@ -16,6 +16,7 @@ def derivs():
     return forward_and_reverse(lambda p, v: design_loss(p, v, integ, T1, checkpoint=jb.checkpointing.StepCheckpoint()))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", FAMILIES)
 def test_midpoint_rollout_gradient_matches_fd(derivs, family):
     """Reverse and forward derivative along a random direction in one family vs a fourth-order

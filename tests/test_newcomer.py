@@ -46,6 +46,7 @@ def loss(p, ts=None):
     return jnp.sum(WEIGHTS * sol.tip[:, 2]) / L
 
 
+@pytest.mark.slow
 def test_grad_jit_vmap_of_rollout_with_default_options():
     """grad w.r.t. stiffness, magnetisation and field strength (default check_stability=True),
     against a fourth-order central difference computed by a vmap of the same loss; the vmapped

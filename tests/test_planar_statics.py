@@ -45,6 +45,7 @@ def _assert_same_equilibrium(r2, r3, scene):
     assert float(jnp.max(jnp.abs(r2.state.phi[:, 1]))) == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("load", ["gravity", "field", "curled"])
 def test_planar_equilibrium_equals_3d(load):
     # a cantilever sagging under gravity alone; P2: the magnetic cantilever under a uniform field
@@ -76,6 +77,7 @@ def _objective(model):
     return f
 
 
+@pytest.mark.slow
 def test_planar_gradients_fd_and_3d():
     # IFT gradient w.r.t. the bending stiffness (a factor on rod.K) and the field strength (a
     # factor on field.b), against central finite differences and the 3D solve's gradient

@@ -118,6 +118,7 @@ def single(tmp_path_factory):
     return {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in json.loads(path.read_text()).items()}
 
 
+@pytest.mark.slow
 def test_sharded_rollouts_equal_unsharded(single):
     """6 rollouts on 4 devices (padded to 8, padding sliced off) equal jax.vmap on one device."""
     assert single["tip"].shape == (6, 2, 3)

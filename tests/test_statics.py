@@ -99,6 +99,7 @@ def order(e1, e2):
 
 
 # ------------------------------------------------------------------ roll-up
+@pytest.mark.slow
 def test_rollup_exact_circle_second_order():
     errs = {}
     for n in (8, 16):
@@ -120,6 +121,7 @@ def test_rollup_exact_circle_second_order():
 
 
 # ------------------------------------------------------------------ tip-loaded cantilever
+@pytest.mark.slow
 @pytest.mark.parametrize("follower", [False, True])
 def test_tip_load_vs_reissner_elastica(follower):
     P = 20.0  # P L² / EI with EI = 1
@@ -163,6 +165,7 @@ def test_cantilever_under_own_weight_large_deflection():
 
 
 # ------------------------------------------------------------------ antiparallel field
+@pytest.mark.slow
 def test_antiparallel_field_straight_rod_loses_stability_at_pi2_over_4():
     """A clamped-free rod magnetised along itself in an antiparallel field B: the straight state
     is an equilibrium for every λ = μB ℓ²/EI and loses stability at λ = π²/4 (the θ'' = −λ sin θ
@@ -183,6 +186,7 @@ def test_antiparallel_field_straight_rod_loses_stability_at_pi2_over_4():
 
 
 # ------------------------------------------------------------------ derivatives, sweeps, modes
+@pytest.mark.slow
 def test_ift_gradient_matches_central_differences():
     rod = make_rod(8, mu=1.0)
     EI = float(rod.K[0, 2])
@@ -205,6 +209,7 @@ def test_ift_gradient_matches_central_differences():
         np.testing.assert_allclose(float(g[k]), fd[1], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_sweep_matches_single_solves():
     rod = make_rod(8)
     EI = float(rod.K[0, 2])

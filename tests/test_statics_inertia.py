@@ -61,6 +61,7 @@ def test_block_inertia_of_random_symmetric_block_tridiagonal_matrices():
     assert shift and expected > 0  # the loop reached indefinite matrices
 
 
+@pytest.mark.slow
 def test_inertia_and_stability_of_the_euler_column():
     """Below P_cr the straight column is stable (no negative eigenvalue), above it the bending
     pair is negative (two): the factorisation's count equals the dense count in both states; the
@@ -125,6 +126,7 @@ def test_throw_and_the_deprecated_raise_on_failure():
         solve_static(big, stability="eig")
 
 
+@pytest.mark.slow
 def test_kirchhoff_stability_from_the_saddle_point_inertia():
     """The inextensible column of a rod with ℓ ≠ 1 (so the position and rotation scalings differ):
     the O(N) value (inertia of the symmetrised saddle-point Jacobian less the constraint count,

@@ -118,6 +118,7 @@ def test_magnetic_references_agree():
 ANGLES = (30.0, 90.0, 150.0, 179.5)
 
 
+@pytest.mark.slow
 def test_magnetic_elastica_to_lambda_40():
     """Hard-magnetic cantilever (Wang, Kim & Zhao 2020), λ = μBℓ²/EI = 10 and 40 at field angles
     30°…179.5°, each by load continuation from zero field, against the inextensible elastica (a
@@ -270,6 +271,7 @@ def arch_scene(n, P_ref=10.0):
     return jb.Scene(rod, left=jb.Clamped(), right=jb.Pinned(), loads=(jb.DistributedForce(jnp.asarray(f)),))
 
 
+@pytest.mark.slow
 def test_arclength_through_limit_point_of_deep_arch():
     """Pseudo-arc-length continuation follows the clamped–hinged 215° arch under a crown load
     through its limit point; the limit load (P R²/EI = 8.970 for EA R²/EI = 1e5 by shooting;
@@ -309,6 +311,7 @@ def bend_rod(n):
     return jb.Rod.from_rest_shape(phi, frames, EA=1e7, GA=5e6 * 5 / 6, GJ=5e6 / 6, EI=1e7 / 12, rhoA=1.0, rhoJ=1 / 6)
 
 
+@pytest.mark.slow
 def test_bathe_bolourchi_45_degree_bend():
     """Out-of-plane dead tip load 600 on the 45° bend: the tip position against Bathe & Bolourchi
     (1979) (47.2, 15.9, 53.4) and Simo & Vu-Quoc (1986) (47.23, 15.79, 53.37); second-order

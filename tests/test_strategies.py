@@ -38,6 +38,7 @@ def grads():
     return {}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("old, new", [(True, RecursiveCheckpoint()), ("steps", StepCheckpoint()), (False, NoCheckpoint())])
 def test_checkpoint_object_equals_old_spelling(grads, old, new):
     """Each strategy object runs the program of its former spelling (bit-equal gradient); the
@@ -100,6 +101,7 @@ def test_jacobian_policies_and_old_spellings():
             LaggedJacobian(theta_max=bad)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("constrained", [False, True])
 def test_midpoint_lagged_jacobian_converges_to_fresh_solution(constrained):
     """Implicit midpoint with the lagged Jacobian (factors kept across iterations and steps) gives
@@ -153,6 +155,7 @@ def test_first_failure_order_and_messages():
         assert msg.startswith("X: ") and " at step 3 (t = 0.25 s)" in msg and "Remedy: " in msg
 
 
+@pytest.mark.slow
 def test_solution_result_converged_nonfinite_unconverged():
     """``Solution.result``: successful for a converged run; the non-finite item for an explicit
     run at a step far beyond its stability limit; the Newton item for generalized-α with
