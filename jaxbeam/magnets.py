@@ -56,6 +56,16 @@ class AbstractMagnet(AbstractField):
         return R @ self.body_field(R.T @ (x - p))
 
 
+def _polarisation(polarisation, dtype):
+    """The magnet's polarisation (3,) in its body frame: a scalar is along the body z axis."""
+    J = jnp.asarray(polarisation, dtype)
+    J = J * jnp.array([0.0, 0.0, 1.0], J.dtype) if J.ndim == 0 else J
+    if J.shape != (3,):
+        raise ValueError(f"polarisation must be a scalar or (3,); got {J.shape}")
+    check_finite("polarisation (magnet)", J)
+    return J
+
+
 def _init_pose(self, pose, position, axis):
     self.pose = as_pose(pose, position=position, axis=axis)
     self.time_varying = self.pose.time_varying
@@ -72,11 +82,7 @@ class SphereMagnet(AbstractMagnet):
     def __init__(self, radius, polarisation, *, pose=None, position=None, axis=None):
         check_positive("radius (magnet)", radius)
         self.radius = jnp.asarray(radius, jnp.result_type(float))
-        J = jnp.asarray(polarisation, self.radius.dtype)
-        self.polarisation = J * jnp.array([0.0, 0.0, 1.0], J.dtype) if J.ndim == 0 else J
-        if self.polarisation.shape != (3,):
-            raise ValueError(f"polarisation must be a scalar or (3,); got {self.polarisation.shape}")
-        check_finite("polarisation (magnet)", self.polarisation)
+        self.polarisation = _polarisation(polarisation, self.radius.dtype)
         _init_pose(self, pose, position, axis)
 
     def body_moment(self):
@@ -183,11 +189,7 @@ class CuboidMagnet(AbstractMagnet):
         if self.dimensions.shape != (3,):
             raise ValueError(f"dimensions (magnet) must have shape (3,); got {self.dimensions.shape}")
         check_positive("dimensions (magnet)", self.dimensions)
-        J = jnp.asarray(polarisation, self.dimensions.dtype)
-        self.polarisation = J * jnp.array([0.0, 0.0, 1.0], J.dtype) if J.ndim == 0 else J
-        if self.polarisation.shape != (3,):
-            raise ValueError(f"polarisation must be a scalar or (3,); got {self.polarisation.shape}")
-        check_finite("polarisation (magnet)", self.polarisation)
+        self.polarisation = _polarisation(polarisation, self.dimensions.dtype)
         _init_pose(self, pose, position, axis)
 
     def body_moment(self):

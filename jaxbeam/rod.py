@@ -147,48 +147,43 @@ def _per_element(name, x, n, dtype, width=None):
         raise ValueError(f"{name} must be a scalar or have shape {shape}; got {x.shape}") from None
 
 
+def _triples_per_element(x, n, dtype, from_scalars, name, message):
+    """``x`` as (N, 3) per-element triples: a scalar or an (N,) / (N, 1) array goes through
+    ``from_scalars`` (N,) → (N, 3), a (3,) triple is the same for every element, (N, 3) or (1, 3)
+    is per element (broadcast), and leading batch axes are kept (a stack of rods). With N = 3 a
+    (3,) array is read as one triple; pass (3, 1) for per-element scalars."""
+    x = jnp.asarray(x, dtype=dtype)
+    if x.ndim == 0:
+        return from_scalars(jnp.broadcast_to(x, (n,)))
+    if x.shape == (3,):
+        return jnp.broadcast_to(x, (n, 3))
+    if x.shape in ((n,), (n, 1)):
+        return from_scalars(x.reshape(n))
+    if x.shape in ((n, 3), (1, 3)):
+        return jnp.broadcast_to(x, (n, 3))
+    if x.ndim > 2 and x.shape[-2:] == (n, 3):
+        return x
+    raise ValueError(f"{name} must be {message}; got shape {x.shape}")
+
+
 def _dipole_per_element(mu, n, dtype):
     """``mu`` as the (N, 3) dipole density in the material frame: a scalar or an (N,) / (N, 1)
     array is the magnitude along the material axis e_x (the rod's tangent at rest), a (3,) vector
-    is the same for every element, (N, 3) is per element. With N = 3 a (3,) array is read as
-    one vector; pass (3, 1) for per-element magnitudes."""
-    mu = jnp.asarray(mu, dtype=dtype)
-    axial = lambda m: m[:, None] * jnp.asarray([1.0, 0.0, 0.0], dtype)
-    if mu.ndim == 0:
-        return jnp.broadcast_to(mu * jnp.asarray([1.0, 0.0, 0.0], dtype), (n, 3))
-    if mu.shape == (3,):
-        return jnp.broadcast_to(mu, (n, 3))
-    if mu.shape in ((n,), (n, 1)):
-        return axial(mu.reshape(n))
-    if mu.shape in ((n, 3), (1, 3)):
-        return jnp.broadcast_to(mu, (n, 3))
-    if mu.ndim > 2 and mu.shape[-2:] == (n, 3):  # batch axes first (a stack of rods)
-        return mu
-    raise ValueError(
-        f"mu (dipole moment per length) must be a scalar or (N,) = ({n},) magnitude along the rod's axis, a (3,) "
-        f"vector in the material frame, or (N, 3) = ({n}, 3) per element; got shape {mu.shape}")
+    is the same for every element, (N, 3) is per element."""
+    return _triples_per_element(
+        mu, n, dtype, lambda m: m[:, None] * jnp.asarray([1.0, 0.0, 0.0], dtype), "mu (dipole moment per length)",
+        f"a scalar or (N,) = ({n},) magnitude along the rod's axis, a (3,) vector in the material frame, or "
+        f"(N, 3) = ({n}, 3) per element")
 
 
 def _inertia_per_element(rhoJ, n, dtype):
     """``rhoJ`` as the (N, 3) rotary inertia per length ρ(I_p, I_y, I_z): a scalar or (N,) array
     is the polar value ρ(I_y + I_z), split evenly between the two bending axes (a round section);
-    a (3,) triple is the same for every element; (N, 3) is per element. With N = 3 a (3,) array
-    is read as the triple; pass (3, 1) for per-element polar values."""
-    rhoJ = jnp.asarray(rhoJ, dtype=dtype)
-    polar = lambda rj: jnp.stack([rj, 0.5 * rj, 0.5 * rj], -1)
-    if rhoJ.ndim == 0:
-        return jnp.broadcast_to(polar(rhoJ), (n, 3))
-    if rhoJ.shape == (3,):
-        return jnp.broadcast_to(rhoJ, (n, 3))
-    if rhoJ.shape in ((n,), (n, 1)):
-        return polar(rhoJ.reshape(n))
-    if rhoJ.shape in ((n, 3), (1, 3)):
-        return jnp.broadcast_to(rhoJ, (n, 3))
-    if rhoJ.ndim > 2 and rhoJ.shape[-2:] == (n, 3):  # batch axes first (a stack of rods)
-        return rhoJ
-    raise ValueError(
-        f"rhoJ (rotary inertia per length) must be a scalar or (N,) = ({n},) polar value ρ(I_y+I_z), a (3,) "
-        f"triple ρ(I_p, I_y, I_z), or (N, 3) = ({n}, 3) per element; got shape {rhoJ.shape}")
+    a (3,) triple is the same for every element; (N, 3) is per element."""
+    return _triples_per_element(
+        rhoJ, n, dtype, lambda rj: jnp.stack([rj, 0.5 * rj, 0.5 * rj], -1), "rhoJ (rotary inertia per length)",
+        f"a scalar or (N,) = ({n},) polar value ρ(I_y+I_z), a (3,) triple ρ(I_p, I_y, I_z), or (N, 3) = ({n}, 3) "
+        "per element")
 
 
 def nodal_weights(h):
