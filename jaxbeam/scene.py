@@ -120,18 +120,15 @@ class Scene(eqx.Module):
         if self.constraint is not None:
             from .constraints import offset
             offset(self)
-        if self.contact is not None:
-            if not isinstance(self.contact, Contact):
-                raise ValueError(f"contact must be None or a jaxbeam.Contact; got {type(self.contact).__name__}")
-            r = np.shape(self.contact.radius)
+        for name, cls in (("contact", Contact), ("fluid", Fluid)):  # both carry the rod's surface radius
+            term = getattr(self, name)
+            if term is None:
+                continue
+            if not isinstance(term, cls):
+                raise ValueError(f"{name} must be None or a jaxbeam.{cls.__name__}; got {type(term).__name__}")
+            r = np.shape(term.radius)
             if r not in ((), (self.rod.n_elements,)):
-                raise ValueError(f"contact.radius must be a scalar or one per element ({self.rod.n_elements},); got shape {r}")
-        if self.fluid is not None:
-            if not isinstance(self.fluid, Fluid):
-                raise ValueError(f"fluid must be None or a jaxbeam.Fluid; got {type(self.fluid).__name__}")
-            r = np.shape(self.fluid.radius)
-            if r not in ((), (self.rod.n_elements,)):
-                raise ValueError(f"fluid.radius must be a scalar or one per element ({self.rod.n_elements},); got shape {r}")
+                raise ValueError(f"{name}.radius must be a scalar or one per element ({self.rod.n_elements},); got shape {r}")
 
     # ------------------------------------------------------------------ helpers
     @property
