@@ -167,6 +167,7 @@ _EXPORTS = {
     "Intersection": "obstacles",
     "Complement": "obstacles",
     "Moving": "obstacles",
+    "MeshObstacle": "mesh_sdf",
     "smooth_min": "obstacles",
     "smooth_max": "obstacles",
     # contact, friction, fluid
