@@ -149,6 +149,9 @@ _EXPORTS = {
     "AbstractJacobianReuse": "newton",
     "FreshJacobian": "newton",
     "LaggedJacobian": "newton",
+    "Backtracking": "newton",
+    "NaturalMonotonicity": "newton",
+    "NoLineSearch": "newton",
     "RESULTS": "outcome",
     "grid_step": "simulate",
     # precision

@@ -201,3 +201,47 @@ def test_scene_file_jacobian_string_becomes_the_object_without_a_warning():
     bad = spec.replace(**{"integrator.options.jacobian": "sometimes"})
     with pytest.raises(ValueError, match="integrator.options.jacobian"):
         bad.build()
+
+
+# --------------------------------------------------------------------------- Newton policies
+def _atan_residual(x, p):
+    return jnp.arctan(x) - p
+
+
+def test_backtracking_rescues_a_newton_iteration_that_diverges():
+    """``arctan(x) = p`` from x₀ = 3: full Newton steps overshoot and diverge (|x| grows each
+    iteration past |x| ≈ 1.39); :class:`~jaxbeam.newton.Backtracking` on the residual norm
+    converges to ``tan p`` in a few iterations, and the implicit-function derivative is
+    ``1 + tan² p``."""
+    from jaxbeam.newton import Backtracking, NoLineSearch, ResidualNorm, newton_solve
+
+    x0, p = jnp.full((1, 1), 3.0), jnp.asarray(0.1)
+    term = ResidualNorm(rtol=0.0, atol=1e-13)
+    x, st, _ = newton_solve(_atan_residual, x0, p, termination=term, line_search=NoLineSearch(), max_iter=8)
+    assert not bool(st.converged) and float(jnp.abs(x[0, 0])) > 10, (x, st)
+    x, st, _ = newton_solve(_atan_residual, x0, p, termination=term, line_search=Backtracking(), max_iter=30)
+    assert bool(st.converged) and int(st.iterations) < 15, st
+    np.testing.assert_allclose(float(x[0, 0]), np.tan(0.1), rtol=1e-12)
+    solve = lambda q: newton_solve(_atan_residual, x0, q, termination=term, line_search=Backtracking(),
+                                   max_iter=30)[0][0, 0]
+    np.testing.assert_allclose(float(jax.grad(solve)(p)), 1 + np.tan(0.1) ** 2, rtol=1e-10)
+
+
+def test_newton_policies_refuse_bad_settings_naming_them():
+    from jaxbeam.newton import Backtracking, CorrectionNorm, NaturalMonotonicity, newton_solve
+
+    with pytest.raises(ValueError, match="decrease"):
+        Backtracking(decrease=1.5)
+    with pytest.raises(ValueError, match="norm"):
+        Backtracking(norm="1")
+    with pytest.raises(ValueError, match="steps"):
+        NaturalMonotonicity(steps=-1)
+    with pytest.raises(ValueError, match="line_search"):
+        jb.GeneralizedAlpha(1e-3, line_search="armijo")
+    with pytest.raises(ValueError, match="LaggedJacobian"):
+        newton_solve(_atan_residual, jnp.ones((1, 1)), 0.0, termination=CorrectionNorm(), jacobian=LaggedJacobian())
+    # the former spellings translate to the policies, trial for trial
+    assert jb.GeneralizedAlpha(1e-3, ls_steps=4).line_search_policy == NaturalMonotonicity(steps=3)
+    assert jb.GeneralizedAlpha(1e-3, ls_steps=4, line_search="residual").line_search_policy == \
+        Backtracking(steps=3, decrease=0.0, norm="2")
+    assert jb.GeneralizedAlpha(1e-3, line_search=Backtracking()).line_search_policy == Backtracking()

@@ -38,9 +38,14 @@ from ..blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
 from ..energy import applied_forces
 from ..newton import (
     AbstractJacobianReuse,
+    AbstractLineSearch,
+    CorrectionNorm,
     FreshJacobian,
     LaggedJacobian,
     as_jacobian_reuse,
+    as_line_search,
+    empty_factors,
+    newton_solve,
 )
 from ..scene import RodState
 from . import _common as C
@@ -191,8 +196,13 @@ class GeneralizedAlpha(AbstractIntegrator):
     Newton (block-tridiagonal Jacobian by coloured JVPs, O(N) block LU) stops when the last
     correction satisfies ``max|δ| ≤ atol + rtol·max|Δq|`` (units ℓ and rad), or after ``max_iter``
     iterations (per predictor; ``iterations`` counts both tries); ``StepStats.residual`` is the last
-    correction max|δ|. ``max_step`` caps each correction; ``ls_steps``/``line_search``
-    ("natural" | "residual") enable backtracking. ``initial_acceleration``: "filtered" (default,
+    correction max|δ|. ``max_step`` caps each correction (a trust region). ``line_search``: the
+    damping of the Newton corrections (:mod:`jaxbeam.newton`), off by default (full steps within
+    the trust region); a policy object — :class:`~jaxbeam.newton.Backtracking` (the residual
+    norm must decrease, Armijo; for stiff contact, where full steps overshoot and Newton
+    diverges), :class:`~jaxbeam.newton.NaturalMonotonicity` (Deuflhard's test on the simplified
+    correction), :class:`~jaxbeam.newton.NoLineSearch` — or, as before, ``"natural"`` /
+    ``"residual"`` with ``ls_steps > 0`` trials. ``initial_acceleration``: "filtered" (default,
     a₀ = (I + βh²M⁻¹K)⁻¹V̇₀: the resolved modes keep their consistent acceleration, the unresolved
     stiff ones do not get a step-load kick h·V̇₀ that would throw the next rotations out of Newton's
     basin), "consistent" (a₀ = V̇₀) or "zero". ``jacobian``: :class:`~jaxbeam.FreshJacobian`
@@ -217,7 +227,7 @@ class GeneralizedAlpha(AbstractIntegrator):
     max_iter: int = 25
     ls_steps: int = 0
     lin_rtol: float = 0.0
-    line_search: str = "natural"
+    line_search: AbstractLineSearch | str = "natural"
     max_step: float = 0.3
     initial_acceleration: str = "filtered"
     jacobian: AbstractJacobianReuse | str = FreshJacobian()
@@ -225,6 +235,12 @@ class GeneralizedAlpha(AbstractIntegrator):
 
     def __check_init__(self):  # a bad or former spelling is answered where the integrator is built
         as_jacobian_reuse(self.jacobian, self.theta_max, owner="GeneralizedAlpha")
+        as_line_search(self.line_search, self.ls_steps, owner="GeneralizedAlpha")
+
+    @property
+    def line_search_policy(self) -> AbstractLineSearch:
+        """The damping of the Newton corrections (``line_search`` and ``ls_steps`` translated)."""
+        return as_line_search(self.line_search, self.ls_steps)
 
     @property
     def jacobian_reuse(self) -> AbstractJacobianReuse:
@@ -246,7 +262,7 @@ class GeneralizedAlpha(AbstractIntegrator):
         aux = self._init_accelerations(scene, state, t)
         if isinstance(self.jacobian_reuse, LaggedJacobian):  # block-LU factors carried from step to step (none yet)
             b = 9 if scene.constraint is not None else 6
-            aux = aux + (C.empty_factors(state.phi.shape[0], b, state.phi.dtype),)
+            aux = aux + (empty_factors(state.phi.shape[0], b, state.phi.dtype),)
         return aux
 
     def _init_accelerations(self, scene, state, t):
@@ -295,14 +311,13 @@ class GeneralizedAlpha(AbstractIntegrator):
             return K.pack(gs, lam_n, off) if constrained else gs
 
         args = (scene, state, a_n, vd_n, t1, h, coef, guess(h * V_n + h * h * 0.5 * a_n))
-        out = C.newton_increment(
-            _residual_constrained if constrained else _residual, args[-1], args, w, rtol=self.rtol,
-            atol=self.atol, max_iter=self.max_iter, ls_steps=self.ls_steps, lin_rtol=self.lin_rtol,
-            natural=self.line_search == "natural", max_step=self.max_step, fallback=guess(h * V_n),
-            accept=_principal, jacobian=jac, theta_max=reuse.theta_max if lagged else 0.2,
+        dq, ns, factors = newton_solve(
+            _residual_constrained if constrained else _residual, args[-1], args, weights=w,
+            termination=CorrectionNorm(float(self.rtol), float(self.atol)), line_search=self.line_search_policy,
+            jacobian=reuse, factors=jac, max_iter=self.max_iter, max_step=self.max_step, lin_rtol=self.lin_rtol,
+            fallback=guess(h * V_n), accept=_principal,
         )
-        dq, ns = out[0], out[1]
-        tail = ((out[2], ns.converged),) if lagged else ()
+        tail = ((factors, ns.converged),) if lagged else ()
         if constrained:
             dq, lam1 = K.unpack(dq, off)
         a1, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g, b)

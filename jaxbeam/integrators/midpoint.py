@@ -31,10 +31,15 @@ from ..energy import load_forces, potential_energy
 from ..lie import mtm, mtv, mv
 from ..newton import (
     AbstractJacobianReuse,
+    AbstractLineSearch,
+    CorrectionNorm,
     FreshJacobian,
     LaggedJacobian,
+    ResidualNorm,
     as_jacobian_reuse,
-    newton_block,
+    as_line_search,
+    empty_factors,
+    newton_solve,
 )
 from ..rod import element_strains
 from ..scene import RodState
@@ -155,7 +160,7 @@ def _residual_constrained(delta, base, args):
 
 def _increment_residual(x, args):
     """The step residual as a function of the increment ``x`` itself (the unknown of the
-    increment Newton of :func:`jaxbeam.integrators._common.newton_increment`); constrained rows
+    correction-norm Newton of the lagged Jacobian, :func:`jaxbeam.newton.newton_solve`); constrained rows
     ``x − target`` in the units of the increment test."""
     scene, target = args[0], args[4]
     return (_residual_constrained if scene.constraint is not None else _residual)(x - target, target, args[:4])
@@ -172,7 +177,10 @@ class ImplicitMidpoint(AbstractIntegrator):
 
     Newton settings as in :class:`GeneralizedAlpha`: ``rtol``/``atol`` on the dimensionless
     residual (momentum balance scaled to increments in units of ℓ and radians, divided by the
-    round-off amplification ``1 + h²ω_e²/4``), ``max_iter``, ``ls_steps``.
+    round-off amplification ``1 + h²ω_e²/4``), ``max_iter``. Damping: ``line_search``, a policy
+    object of :mod:`jaxbeam.newton` (e.g. :class:`~jaxbeam.newton.Backtracking`), or None (the
+    default): backtracking on the residual, ``ls_steps`` halvings (its max-norm with the fresh
+    Jacobian, its 2-norm in ``ls_steps`` trials with the lagged one).
 
     ``jacobian``: :class:`~jaxbeam.FreshJacobian` (default: Newton's method, assembling and
     factoring the Jacobian at every iteration, stopping on the residual) or
@@ -190,9 +198,19 @@ class ImplicitMidpoint(AbstractIntegrator):
     max_iter: int = 25
     ls_steps: int = 8
     jacobian: AbstractJacobianReuse | str = FreshJacobian()
+    line_search: AbstractLineSearch | None = None
 
     def __check_init__(self):
         as_jacobian_reuse(self.jacobian, owner="ImplicitMidpoint")
+        if self.line_search is not None:
+            as_line_search(self.line_search, self.ls_steps, owner="ImplicitMidpoint")
+        elif int(self.ls_steps) < 0:
+            raise ValueError(f"ImplicitMidpoint: ls_steps must be ≥ 0; got {self.ls_steps}")
+
+    def _line_search(self, lagged):
+        if self.line_search is not None:
+            return self.line_search
+        return as_line_search("residual", self.ls_steps, increment=lagged)
 
     @property
     def jacobian_reuse(self) -> AbstractJacobianReuse:
@@ -209,7 +227,7 @@ class ImplicitMidpoint(AbstractIntegrator):
     def init(self, scene, state, t):
         if isinstance(self.jacobian_reuse, LaggedJacobian):  # block-LU factors carried from step to step
             b = 9 if scene.constraint is not None else 6
-            return (C.empty_factors(state.phi.shape[0], b, state.phi.dtype),)
+            return (empty_factors(state.phi.shape[0], b, state.phi.dtype),)
         return ()
 
     def step(self, scene, state, aux, t, reference):
@@ -225,18 +243,19 @@ class ImplicitMidpoint(AbstractIntegrator):
         if constrained:
             guess = K.pack(guess, jnp.zeros((rod.n_elements, 3), dtype), K.offset(scene))
         reuse = self.jacobian_reuse
-        if isinstance(reuse, LaggedJacobian):
+        if isinstance(reuse, LaggedJacobian):  # correction-norm test (the lagged iteration's)
             w = jnp.broadcast_to(_unit_weights(rod, guess.shape[-1]), guess.shape)
-            dq, ns, factors = C.newton_increment(
-                _increment_residual, guess, args + (guess,), w, rtol=self.rtol, atol=self.atol,
-                max_iter=self.max_iter, ls_steps=self.ls_steps, jacobian=aux[0], theta_max=reuse.theta_max,
+            dq, ns, factors = newton_solve(
+                _increment_residual, guess, args + (guess,), weights=w,
+                termination=CorrectionNorm(float(self.rtol), float(self.atol)), line_search=self._line_search(True),
+                jacobian=reuse, factors=aux[0], max_iter=self.max_iter, lin_rtol=0.0,
             )
             aux = ((factors, ns.converged),)
-        else:
-            dq, ns = newton_block(
-                _residual_constrained if constrained else _residual, C.retract_linear, guess, args,
-                jnp.zeros_like(guess), rtol=self.rtol, atol=self.atol, max_iter=self.max_iter,
-                ls_steps=self.ls_steps,
+        else:  # residual-norm test about the guess
+            dq, ns, _ = newton_solve(
+                _residual_constrained if constrained else _residual, guess, args, retract=C.retract_linear,
+                increment_shape=guess.shape, termination=ResidualNorm(float(self.rtol), float(self.atol)),
+                line_search=self._line_search(False), max_iter=self.max_iter,
             )
         if constrained:
             dq = dq[:, :6]
