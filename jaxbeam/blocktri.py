@@ -184,7 +184,7 @@ def _negative_pivots(S: jax.Array) -> jax.Array:
     return count
 
 
-def block_factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscale=None):
+def block_factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscale=None, rowscale=None):
     """Block LU factorisation by a forward scan; returns ``(factors, ok)``, or with ``index``
     ``(factors, ok, idx)``.
 
@@ -201,6 +201,10 @@ def block_factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscal
       ``A`` when ``colscale`` is one) is the sum over the symmetric Schur complements
       ``S_i·diag(colscale_i)`` of their negative eigenvalues: ``idx`` is that count (int32).
       It counts an eigenvalue pair crossing zero together, which a determinant sign misses.
+      ``rowscale`` ((b,) or (n, b), positive; default ones) scales the rows too: the count is then
+      that of the symmetric ``diag(rowscale)·A·diag(colscale)`` (e.g. a saddle-point matrix
+      whose constraint rows and multiplier columns are scaled alike); its Schur complements are
+      ``diag(rowscale_i)·S_i·diag(colscale_i)``.
     * ``"det_sign"``: ``idx`` is the sign of ``det A`` (±1, from the LU pivots and row swaps), for
       a matrix without symmetry.
     """
@@ -211,9 +215,10 @@ def block_factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscal
     lower = jnp.concatenate([zero, A.lower.astype(dtype)])
     upper = jnp.concatenate([A.upper.astype(dtype), zero])
     cs = jnp.broadcast_to(jnp.ones((b,), dtype) if colscale is None else jnp.asarray(colscale, dtype), (n, b))
+    rs = None if rowscale is None else jnp.broadcast_to(jnp.asarray(rowscale, dtype), (n, b))
 
     def step(c_prev, blocks):
-        l, d, u, dc = blocks
+        l, d, u, dc = blocks[:4]
         lc = _mm(l, c_prev)
         s = d - lc
         lu, piv = lu_factor(s)
@@ -221,7 +226,7 @@ def block_factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscal
         scale = jnp.maximum(jnp.max(jnp.abs(s)), jnp.maximum(jnp.max(jnp.abs(d)), jnp.max(jnp.abs(lc))))
         ok = jnp.all(jnp.abs(jnp.diagonal(lu)) > rtol * scale)
         if index == "inertia":
-            sd = s * dc[None, :]
+            sd = s * dc[None, :] if rs is None else blocks[4][:, None] * s * dc[None, :]
             idx = _negative_pivots(0.5 * (sd + _mT(sd)))
         elif index == "det_sign":
             idx = jnp.sum(jnp.diagonal(lu) < 0) + jnp.sum(piv != jnp.arange(b))
@@ -229,7 +234,8 @@ def block_factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscal
             idx = jnp.zeros((), jnp.int32)
         return c, (lu, piv, c, ok, idx)
 
-    _, (lus, pivs, cs_, oks, idx) = lax.scan(step, jnp.zeros((b, b), dtype), (lower, A.diag.astype(dtype), upper, cs))
+    xs = (lower, A.diag.astype(dtype), upper, cs) + (() if rs is None else (rs,))
+    _, (lus, pivs, cs_, oks, idx) = lax.scan(step, jnp.zeros((b, b), dtype), xs)
     cs_ = cs_.at[-1].set(0)  # U_{n-1} = 0 by definition; avoids 0 * inf if S_{n-1} is singular
     f = BlockLU(lower, lus, pivs, cs_)
     if index is None:

@@ -109,3 +109,22 @@ def test_ift_derivative_of_constrained_equilibrium():
     e = 1e-5
     fd = (float(tipz(1.0 + e)) - float(tipz(1.0 - e))) / (2 * e)
     assert abs(g - fd) <= 1e-6 * abs(fd), (g, fd)
+
+
+@pytest.mark.slow
+def test_constrained_column_switches_branch_and_follows_arc_length():
+    """The Kirchhoff rod is a layout of the same continuation: beyond P_cr the straight column is
+    unstable, ``branch="stable"`` leaves it along the critical mode to a stable buckled
+    equilibrium (length kept), and arc-length continuation reaches the load solution's tip."""
+    r = rod(8)
+    EI = float(r.K[0, 1])
+    Pcr = np.pi**2 * EI / (4 * L**2)
+    sc = jb.Scene(r, loads=(jb.EndForce(jnp.array([-1.2 * Pcr, 0.0, 0.0])),), constraint=jb.Inextensible())
+    res = jb.solve_static(sc, branch="stable")
+    assert bool(res.converged) and bool(res.switched), res
+    assert float(res.stability) > 0, res.stability
+    assert float(jnp.max(jnp.abs(res.state.phi[:, 1:]))) > 0.1 * L  # buckled
+    assert abs(float(jb.deformed_length(res.state)) - L) < 1e-8 * L
+    tip = loaded(8, 5.0)
+    a, b = jb.solve_static(tip, continuation="arclength"), jb.solve_static(tip)
+    np.testing.assert_allclose(np.asarray(a.tip), np.asarray(b.tip), atol=1e-8)
