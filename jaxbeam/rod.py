@@ -18,6 +18,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from ._checks import (
     check_finite,
@@ -250,16 +251,17 @@ class Rod(eqx.Module):
     Build it with :meth:`Rod.straight` or :meth:`Rod.from_rest_shape`; the default constructor
     takes every per-element array explicitly."""
 
-    rest_phi: jax.Array  # (N+1, 3) rest centreline
-    rest_R: jax.Array  # (N+1, 3, 3) rest section frames
-    h: jax.Array  # (N,) rest element lengths
-    C: jax.Array  # (N, 3)  EA, kGA_y, kGA_z
-    K: jax.Array  # (N, 3)  GJ, EI_y, EI_z
-    rhoA: jax.Array  # (N,)
-    rhoJ: jax.Array  # (N, 3)  ρ(I_p, I_y, I_z)
-    eps0: jax.Array  # (N, 3) rest strains
-    kappa0: jax.Array  # (N, 3) rest curvatures
-    mu: jax.Array  # (N, 3) dipole moment per length, material frame (A·m)
+    # shapes in jaxtyping notation (documentation only: not checked at run time); N elements
+    rest_phi: Float[Array, "N+1 3"]  # rest centreline
+    rest_R: Float[Array, "N+1 3 3"]  # rest section frames
+    h: Float[Array, " N"]  # rest element lengths
+    C: Float[Array, "N 3"]  # EA, kGA_y, kGA_z
+    K: Float[Array, "N 3"]  # GJ, EI_y, EI_z
+    rhoA: Float[Array, " N"]
+    rhoJ: Float[Array, "N 3"]  # ρ(I_p, I_y, I_z)
+    eps0: Float[Array, "N 3"]  # rest strains
+    kappa0: Float[Array, "N 3"]  # rest curvatures
+    mu: Float[Array, "N 3"]  # dipole moment per length, material frame (A·m)
     allow_zero_stiffness: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
