@@ -93,7 +93,7 @@ _BCS = {"free": set(), "pinned": {"position"}, "clamped": {"position", "rotation
 _MODELS = {"simo_reissner", "kirchhoff"}
 _REST = {"straight": set(), "arc": {"radius", "angle", "normal"}, "nodes": {"positions", "frames"}}
 _TOP = {"meta", "rod", "gravity", "fields", "loads", "boundary", "damping", "drag", "contact", "fluid", "integrator",
-        "output"}
+        "output", "coil_system", "magnets", "device"}
 #: obstacle kinds → (required keys, optional keys) of ``[[contact.obstacles]]``
 _OBSTACLES = {
     "half_space": (("point", "normal"), ()),
@@ -413,6 +413,7 @@ def _validate(d, source="scene"):
         V.err("fields", fl, "an array of tables ([[fields]])")
         fl = []
     out["fields"] = [_field(V, f, f"fields[{i}]") for i, f in enumerate(fl)]
+    _magnetics(V, d, out)  # [coil_system], [[magnets]], [device]: the magnetic hardware section below
     # loads
     ll = d.get("loads", [])
     if not isinstance(ll, list):
@@ -878,6 +879,7 @@ def _build(d, dtype=None, scene_only=False):
             rod = Rod.from_centreline(P, section, material, tangents=T, **kw)
         else:
             rod = Rod.from_centreline(rs["positions"], section, material, frames=rs.get("frames"), **kw)
+    rod = _build_device(d.get("device"), rod)  # ring magnets on the rod (magnetic hardware section)
     fields = []
     for f in d["fields"]:
         if f["kind"] == "uniform":
@@ -890,6 +892,7 @@ def _build(d, dtype=None, scene_only=False):
             fields.append(Fm.SplineField(A_(f["times"]), A_(f["values"])))
         else:
             fields.append(Fm.DipoleSource(A_(f["position"]), A_(f["moment"]), None if "times" not in f else A_(f["times"])))
+    fields += _build_sources(d)  # coil system and external magnets (magnetic hardware section)
     field = None if not fields else fields[0] if len(fields) == 1 else Fm.SumField(*fields)
     loads = []
     for l in d["loads"]:
@@ -919,6 +922,7 @@ def _build(d, dtype=None, scene_only=False):
                   damping=damping, drag=drag, constraint=Inextensible() if r.get("model") == "kirchhoff" else None,
                   contact=_build_contact(d["contact"], rod, A_) if "contact" in d else None,
                   fluid=_build_fluid(d["fluid"], A_) if "fluid" in d else None)
+    warn_strong_field(scene, d)
     if scene_only:
         return scene
     it = d["integrator"]
@@ -1057,3 +1061,401 @@ def dump_toml(d: dict) -> str:
 
     emit(d, "", None)
     return "\n".join(lines).lstrip("\n") + "\n"
+
+
+# ---------------------------------------------------------------------------------------- magnetic hardware
+# ``[coil_system]`` (coils linear in their currents, a current schedule, limits), ``[[magnets]]``
+# (external permanent magnets with a pose in time) and ``[device]`` (ring magnets on the rod).
+# Every dimensional value here carries its unit, in the key (``radius_mm = 40``) or in a string
+# (``radius = "40 mm"``); a bare ``radius = 0.04`` is refused, so that 25 meant as mT is never
+# read as 25 T. The normalised spec (and a written file) holds SI with the unit in the key
+# (``radius_m = 0.04``). Value kinds: "pos" (> 0), "nonneg", "num", "vec" (3,), "dir" (3,)
+# non-zero, "num|vec", "K" (K,), "posK", "num|K", "K3" (K, 3), "int" (≥ 1, dimensionless).
+_PLACE = {"centre": ("length", "vec", [0.0, 0.0, 0.0]), "axis": (None, "dir", [0.0, 0.0, 1.0])}
+_COILS = {
+    "loop": {"radius": ("length", "pos"), "turns": (None, "num", 1.0), **_PLACE},
+    "helmholtz": {"radius": ("length", "pos"), "turns": (None, "num", 1.0), **_PLACE},
+    "maxwell": {"radius": ("length", "pos"), "turns": (None, "num", 1.0), **_PLACE},
+    "solenoid": {"radius": ("length", "pos"), "length": ("length", "pos"), "turns": (None, "num"),
+                 "n_loops": (None, "int"), **_PLACE},
+    "sheet_solenoid": {"radius": ("length", "pos"), "length": ("length", "pos"), "turns": (None, "num"), **_PLACE},
+    "thick": {"inner_radius": ("length", "pos"), "outer_radius": ("length", "pos"), "length": ("length", "pos"),
+              "turns": (None, "num"), "n_radial": (None, "int"), "n_axial": (None, "int"), **_PLACE},
+    "loops": {"radii": ("length", "posK"), "offsets": ("length", "K"), "turns": (None, "num|K"), **_PLACE},
+    "dipole": {"positions": ("length", "K3"), "moments": ("area", "K3")},
+}
+_CURRENTS = {"constant": {"values": ("current", "I")},
+             "keyframes": {"times": ("time", "K"), "values": ("current", "KI")}}
+_LIMITS = {"max_current": ("current", "pos|I"), "resistance": ("resistance", "pos|I", None),
+           "max_power": ("power", "pos", None)}
+_MAGNETS = {
+    "cylinder": {"radius": ("length", "pos"), "length": ("length", "pos"), "polarisation": ("flux density", "num"),
+                 "inner_radius": ("length", "nonneg", 0.0)},
+    "cuboid": {"dimensions": ("length", "posvec"), "polarisation": ("flux density", "num|vec")},
+    "sphere": {"radius": ("length", "pos"), "polarisation": ("flux density", "num|vec")},
+}
+_POSES = {
+    "fixed": {"position": ("length", "vec"), "axis": (None, "dir", None), "rotvec": ("angle", "vec", None)},
+    "keyframes": {"times": ("time", "K"), "positions": ("length", "K3"), "rotvecs": ("angle", "K3", None)},
+    "rotating": {"position": ("length", "vec"), "angular_velocity": ("angular velocity", "vec"),
+                 "axis": (None, "dir", None), "rotvec": ("angle", "vec", None)},
+}
+_DEVICE_MAGNETS = {
+    "ring": {"start": ("length", "nonneg"), "length": ("length", "pos"), "outer_diameter": ("length", "pos"),
+             "inner_diameter": ("length", "nonneg", 0.0), "remanence": ("flux density", "num"),
+             "density": ("density", "pos", 7500.0), "direction": (None, "dir", [1.0, 0.0, 0.0])},
+}
+
+
+def _unit_names(dim):
+    from . import units
+
+    return [u for u, (_, d) in units.UNITS.items() if d == dim]
+
+
+def _key_unit(k, key):
+    """The unit named by a key ``<key>_<unit>`` (or None when ``k`` is not of that form)."""
+    return k[len(key) + 1:] if k.startswith(key + "_") else None
+
+
+def _shapes(code, K=None, n=None):
+    """``(shapes, positive, nonneg)`` of a value kind (``K`` rows, ``n`` coils)."""
+    table = {"pos": ([()], True, False), "nonneg": ([()], False, True), "num": ([()], False, False),
+             "vec": ([(3,)], False, False), "dir": ([(3,)], False, False), "posvec": ([(3,)], True, False),
+             "num|vec": ([(), (3,)], False, False), "K": ([(K,)], False, False), "posK": ([(K,)], True, False),
+             "num|K": ([(), (K,)], False, False), "K3": ([(K, 3)], False, False), "I": ([(n,)], False, False),
+             "KI": ([(K, n)], False, False), "pos|I": ([(), (n,)], True, False)}
+    return table[code]
+
+
+def _qtable(V, t, p, spec, *, plain=("kind",), K=None, n=None):
+    """Validate a table of quantities ``spec`` (key → (dimension or None, value kind[, default]));
+    keys in ``plain`` are the caller's. Returns the normalised dict (SI, unit in the key)."""
+    if not isinstance(t, dict):
+        V.err(p, t, "a table")
+        return None
+    from . import units
+
+    for k in t:
+        if k in plain or k in spec or any(_key_unit(k, q) is not None for q, s in spec.items() if s[0]):
+            continue
+        names = [q if s[0] is None else f"{q}_<{s[0]} unit>" for q, s in spec.items()]
+        V.err(f"{p}.{k}", t[k], f"no such key (allowed: {', '.join(list(plain) + names)})")
+    out = {}
+    for key, s in spec.items():
+        dim, code = s[0], s[1]
+        default = s[2] if len(s) > 2 else _MISSING
+        if code == "int":
+            out[key] = V.num(t, key, p, integer=True, low=1, low_open=False, default=default)
+            continue
+        if code == "dir" or dim is None:
+            if key not in t and default is None:
+                continue
+            shapes, pos, nonneg = _shapes(code, K, n)
+            v = V.array(t, key, p, shapes, default=default, positive=pos, nonneg=nonneg)
+            if code == "dir" and v is not None and not np.linalg.norm(v) > 0:
+                v = V.err(f"{p}.{key}", v, "a non-zero 3-vector (a direction)")
+            out[key] = v
+            continue
+        si = f"{key}_{units.SI_UNIT[dim]}"
+        forms = [k for k in t if k == key or _key_unit(k, key) is not None]
+        if len(forms) > 1:
+            V.err(f"{p}.{forms[1]}", t[forms[1]], f"one of {p}.{forms[0]} or {p}.{forms[1]} (one quantity given twice)")
+            continue
+        if not forms:
+            if default is None:
+                continue
+            if default is _MISSING:
+                V.err(f"{p}.{key}", _MISSING, f"a {dim} with its unit, e.g. {key}_{units.SI_UNIT[dim]} = ... (required key)")
+            else:
+                out[si] = default
+            continue
+        k = forms[0]
+        v = t[k]
+        shapes, pos, nonneg = _shapes(code, K, n)
+        eg = _unit_names(dim)
+        if k == key:
+            if not isinstance(v, str):
+                V.err(f"{p}.{k}", v, f"a {dim} with its unit: {key} = \"{_show(v)} {eg[0]}\" or {key}_{eg[0]} = "
+                      f"{_show(v)} ({', '.join(eg)}); a bare number is not read as SI here")
+                continue
+            if () not in shapes:
+                V.err(f"{p}.{k}", v, f"an array: write its unit in the key, {key}_<unit> = [...] ({', '.join(eg)})")
+                continue
+            try:
+                x = units.parse_quantity(v, dim, name=f"{p}.{k}")
+            except ValueError as e:
+                V.err(f"{p}.{k}", v, f"'<number> <unit>' with a {dim} unit ({', '.join(eg)}): {e}")
+                continue
+            x = V.scalar(x, f"{p}.{k}")
+            if x is not None and ((pos and not x > 0) or (nonneg and x < 0)):
+                x = V.err(f"{p}.{k}", v, f"a {'positive' if pos else 'non-negative'} {dim}")
+            out[si] = x
+            continue
+        u = _key_unit(k, key)
+        if u not in units.UNITS or units.UNITS[u][1] != dim:
+            V.err(f"{p}.{k}", v, f"a key {key}_<unit> with a {dim} unit ({', '.join(eg)}); {u!r} is "
+                  + ("unknown" if u not in units.UNITS else f"a {units.UNITS[u][1]}"))
+            continue
+        x = V.array(t, k, p, shapes, positive=pos, nonneg=nonneg)
+        f = units.UNITS[u][0]
+        out[si] = None if x is None else (x * f if isinstance(x, float) else (np.asarray(x) * f).tolist())
+    return out
+
+
+def _kind_table(V, t, p, kinds, **kw):
+    if not isinstance(t, dict):
+        return V.err(p, t, "a table")
+    kind = V.choice(t, "kind", p, set(kinds))
+    if kind is None:
+        return None
+    o = _qtable(V, t, p, kinds[kind], **kw)
+    return None if o is None else {"kind": kind, **o}
+
+
+def _get(o, key):
+    """A normalised quantity by its base name (``radius`` → the value of ``radius_m``)."""
+    for k, v in (o or {}).items():
+        if k == key or _key_unit(k, key) is not None:
+            return v
+    return None
+
+
+def _magnetics(V, d, out):
+    """Validate ``[coil_system]``, ``[[magnets]]`` and ``[device]`` into ``out``."""
+    if "coil_system" in d:
+        cs, p = d["coil_system"], "coil_system"
+        if V.table(cs, p, {"coils", "currents", "limits"}, ("coils", "currents")) is not None:
+            o = {}
+            cl = cs.get("coils")
+            if not isinstance(cl, list) or not cl:
+                V.err(f"{p}.coils", cl if cl is not None else _MISSING, "a non-empty array of tables ([[coil_system.coils]])")
+                cl = []
+            coils_ = []
+            for i, c in enumerate(cl):
+                q = f"{p}.coils[{i}]"
+                K = None
+                if isinstance(c, dict) and c.get("kind") in ("loops", "dipole"):
+                    for key in ("radii", "positions"):
+                        raw = next((c[k] for k in c if k == key or _key_unit(k, key) is not None), None)
+                        if isinstance(raw, list):
+                            K = len(raw)
+                coils_.append(_kind_table(V, c, q, _COILS, K=K))
+                co = coils_[-1]
+                if co and co["kind"] == "thick" and None not in (_get(co, "inner_radius"), _get(co, "outer_radius")):
+                    if not _get(co, "outer_radius") > _get(co, "inner_radius"):
+                        V.err(f"{q}.outer_radius", _get(co, "outer_radius"), f"more than {q}.inner_radius (m)")
+            o["coils"] = coils_
+            n = len(coils_)
+            cur = cs.get("currents", _MISSING)
+            K = None
+            if isinstance(cur, dict):
+                raw = next((cur[k] for k in cur if k == "times" or _key_unit(k, "times") is not None), None)
+                K = len(raw) if isinstance(raw, list) else None
+            if cur is not _MISSING:
+                c = o["currents"] = _kind_table(V, cur, f"{p}.currents", _CURRENTS, K=K, n=n if n else None)
+                t = _get(c, "times")
+                if c and c["kind"] == "keyframes" and t is not None and (len(t) < 2 or np.any(np.diff(t) <= 0)):
+                    V.err(f"{p}.currents.times", t, "at least 2 strictly increasing times in s")
+            if "limits" in cs:
+                o["limits"] = _qtable(V, cs["limits"], f"{p}.limits", _LIMITS, plain=(), n=n if n else None)
+                lim = o["limits"]
+                if lim is not None and (_get(lim, "resistance") is None) != (_get(lim, "max_power") is None):
+                    V.err(f"{p}.limits.max_power", _get(lim, "max_power") or _MISSING,
+                          f"both {p}.limits.resistance and {p}.limits.max_power (a power limit), or neither")
+                _check_currents(V, o.get("currents"), lim, p)
+            out["coil_system"] = o
+    if "magnets" in d:
+        ml = d["magnets"]
+        if not isinstance(ml, list):
+            V.err("magnets", ml, "an array of tables ([[magnets]])")
+            ml = []
+        mags = []
+        for i, m in enumerate(ml):
+            q = f"magnets[{i}]"
+            if not isinstance(m, dict):
+                mags.append(V.err(q, m, "a table"))
+                continue
+            mo = _kind_table(V, m, q, _MAGNETS, plain=("kind", "pose"))
+            if mo is not None:
+                if mo["kind"] == "cylinder" and None not in (_get(mo, "inner_radius"), _get(mo, "radius")):
+                    if not _get(mo, "inner_radius") < _get(mo, "radius"):
+                        V.err(f"{q}.inner_radius", _get(mo, "inner_radius"), f"less than {q}.radius (m)")
+                mo["pose"] = _pose(V, m.get("pose", _MISSING), f"{q}.pose")
+            mags.append(mo)
+        out["magnets"] = mags
+    if "device" in d:
+        dv, p = d["device"], "device"
+        if V.table(dv, p, {"stiffening", "magnets"}, ("magnets",)) is not None:
+            o = {"stiffening": V.num(dv, "stiffening", p, default=100.0, low=1.0, low_open=False)}
+            ml = dv.get("magnets")
+            if not isinstance(ml, list) or not ml:
+                V.err(f"{p}.magnets", ml if ml is not None else _MISSING, "a non-empty array of tables ([[device.magnets]])")
+                ml = []
+            L = (out.get("rod") or {}).get("length")
+            mags = []
+            for i, m in enumerate(ml):
+                q = f"{p}.magnets[{i}]"
+                mo = _kind_table(V, m, q, _DEVICE_MAGNETS)
+                if mo is not None:
+                    di, do = _get(mo, "inner_diameter"), _get(mo, "outer_diameter")
+                    if None not in (di, do) and not di < do:
+                        V.err(f"{q}.inner_diameter", di, f"less than {q}.outer_diameter ({do!r} m)")
+                    s0, ln = _get(mo, "start"), _get(mo, "length")
+                    if None not in (s0, ln, L) and s0 + ln > L * (1 + 1e-12):
+                        V.err(f"{q}.start", s0, f"start + length ({s0 + ln!r} m) within rod.length ({L!r} m): "
+                              "the magnet lies beyond the rod's length")
+                mags.append(mo)
+            o["magnets"] = mags
+            out["device"] = o
+
+
+def _pose(V, t, p):
+    if t is _MISSING:
+        return V.err(p, t, "a pose table {kind = \"fixed\" | \"keyframes\" | \"rotating\", ...} (required key)")
+    K = None
+    if isinstance(t, dict):
+        raw = next((t[k] for k in t if k == "times" or _key_unit(k, "times") is not None), None)
+        K = len(raw) if isinstance(raw, list) else None
+    o = _kind_table(V, t, p, _POSES, K=K)
+    if o is None:
+        return None
+    if "axis" in o and _get(o, "rotvec") is not None:
+        V.err(f"{p}.axis", o["axis"], f"either {p}.axis (the direction of the body z axis) or {p}.rotvec, not both")
+    tt = _get(o, "times")
+    if o["kind"] == "keyframes" and tt is not None and (len(tt) < 2 or np.any(np.diff(tt) <= 0)):
+        V.err(f"{p}.times", tt, "at least 2 strictly increasing times in s")
+    return o
+
+
+def _check_currents(V, cur, lim, p):
+    """Concrete current schedules against the limits (per coil, and total power), by name."""
+    if not cur or not lim or _get(cur, "values") is None or _get(lim, "max_current") is None:
+        return
+    I = np.atleast_2d(np.asarray(_get(cur, "values")))
+    imax = np.broadcast_to(np.asarray(_get(lim, "max_current")), I.shape[1:])
+    over = np.abs(I) > imax * (1 + 1e-12)
+    if np.any(over):
+        k, i = map(int, np.argwhere(over)[0])
+        V.err(f"{p}.currents.values", float(I[k, i]), f"|current| of coil {i} within {p}.limits.max_current "
+              f"({float(imax[i])!r} A)" + (f" (keyframe {k})" if I.shape[0] > 1 else ""))
+    R, Pm = _get(lim, "resistance"), _get(lim, "max_power")
+    if R is not None and Pm is not None:
+        P = np.sum(np.broadcast_to(np.asarray(R), I.shape[1:]) * I * I, -1)
+        if np.any(P > Pm * (1 + 1e-12)):
+            k = int(np.argmax(P))
+            V.err(f"{p}.currents.values", I[k].tolist(), f"total power Σ R I² ({float(P[k]):.6g} W) within "
+                  f"{p}.limits.max_power ({Pm!r} W)" + (f" (keyframe {k})" if I.shape[0] > 1 else ""))
+
+
+def _build_device(dv, rod):
+    """The rod with the ``[device]`` ring magnets added (:func:`jaxbeam.devices.add_magnets`)."""
+    if not dv:
+        return rod
+    from .devices import RingMagnet, add_magnets
+
+    mags = [RingMagnet(_get(m, "start"), _get(m, "length"), _get(m, "outer_diameter"), _get(m, "inner_diameter"),
+                       _get(m, "remanence"), _get(m, "density"), m["direction"]) for m in dv["magnets"]]
+    return add_magnets(rod, mags, stiffening=dv["stiffening"])
+
+
+def _build_pose(o):
+    from . import poses as Po
+
+    rv = _get(o, "rotvec")
+    if o["kind"] == "keyframes":
+        return Po.KeyframePose(_get(o, "times"), _get(o, "positions"), _get(o, "rotvecs"))
+    if rv is None:
+        rv = Po.rotvec_from_axis(o["axis"]) if "axis" in o else [0.0, 0.0, 0.0]
+    if o["kind"] == "fixed":
+        return Po.FixedPose(_get(o, "position"), rv)
+    return Po.RotatingPose(_get(o, "position"), _get(o, "angular_velocity"), rv)
+
+
+def _build_coil(c):
+    from . import coils as Co
+
+    k, g = c["kind"], lambda key: _get(c, key)
+    place = dict(centre=g("centre"), axis=c.get("axis")) if k != "dipole" else {}
+    if k == "loop":
+        return Co.LoopCoil(g("radius"), turns=c["turns"], **place)
+    if k in ("helmholtz", "maxwell"):
+        return {"helmholtz": Co.helmholtz_pair, "maxwell": Co.maxwell_pair}[k](g("radius"), c["turns"], **place)
+    if k == "solenoid":
+        return Co.LoopPack.solenoid(g("radius"), g("length"), c["turns"], c["n_loops"], **place)
+    if k == "sheet_solenoid":
+        return Co.SheetSolenoid(g("radius"), g("length"), c["turns"], **place)
+    if k == "thick":
+        return Co.LoopPack.thick(g("inner_radius"), g("outer_radius"), g("length"), c["turns"], c["n_radial"],
+                                 c["n_axial"], **place)
+    if k == "loops":
+        return Co.LoopPack(g("radii"), g("offsets"), c["turns"], **place)
+    return Co.DipoleCoil(g("positions"), g("moments"))
+
+
+def _build_sources(d):
+    """The coil system and external magnets of a scene, as fields (summed with ``[[fields]]``)."""
+    out = []
+    if d.get("coil_system"):
+        from . import coils as Co
+
+        cs = d["coil_system"]
+        cur = cs["currents"]
+        currents = (Co.ConstantCurrents(_get(cur, "values")) if cur["kind"] == "constant"
+                    else Co.KeyframeCurrents(_get(cur, "times"), _get(cur, "values")))
+        out.append(Co.CoilSystem([_build_coil(c) for c in cs["coils"]], currents))
+    if d.get("magnets"):
+        from . import magnets as Ma
+
+        for m in d["magnets"]:
+            pose, k = _build_pose(m["pose"]), m["kind"]
+            if k == "cylinder":
+                out.append(Ma.CylinderMagnet(_get(m, "radius"), _get(m, "length"), _get(m, "polarisation"),
+                                             inner_radius=_get(m, "inner_radius"), pose=pose))
+            elif k == "cuboid":
+                out.append(Ma.CuboidMagnet(_get(m, "dimensions"), _get(m, "polarisation"), pose=pose))
+            else:
+                out.append(Ma.SphereMagnet(_get(m, "radius"), _get(m, "polarisation"), pose=pose))
+    return out
+
+
+def _field_check_times(d):
+    """Times at which a scene's field is checked at the rod: t0, every keyframe time of the
+    sources, and up to 33 times spread over the run (rotating magnets, interpolated fields)."""
+    o = d["output"]
+    ts = [o["t0"], *np.linspace(o["t0"], o["t_end"], 33).tolist()]
+    for f in d["fields"]:
+        ts += list(f.get("times") or [])
+    cs = d.get("coil_system") or {}
+    ts += list(_get(cs.get("currents"), "times") or [])
+    for m in d.get("magnets") or []:
+        ts += list(_get(m["pose"], "times") or [])
+    return np.unique(np.asarray(ts, float))
+
+
+def warn_strong_field(scene, d):
+    """Warn (``UserWarning``) when the scene's field exceeds
+    :data:`jaxbeam.bounds.FIELD_WARN_T` at the rod's rest nodes at any of the check times
+    (a value in mT or mm read as T or m); returns the largest ``|b|`` (T) or None."""
+    if scene.field is None:
+        return None
+    import jax
+    import jax.numpy as jnp
+
+    from . import bounds
+
+    pts = scene.rod.rest_phi
+    ts = jnp.asarray(_field_check_times(d), pts.dtype)
+    f = jax.vmap(lambda t: jnp.max(bounds.field_magnitude(scene.field, pts, t)))
+    try:  # run once: compiled without optimisation (a fraction of the compile time; eager is slower still)
+        b = jax.jit(f, compiler_options={"xla_backend_optimization_level": 0})(ts)
+    except Exception:  # a jaxlib that rejects the option
+        b = jax.jit(f)(ts)
+    k = int(jnp.argmax(b))
+    bmax = float(b[k])
+    if bmax > bounds.FIELD_WARN_T:
+        import warnings
+
+        warnings.warn(f"scene field: |b| reaches {bmax:.4g} T at the rod (rest shape, t = {float(ts[k]):.6g} s), "
+                      f"more than {bounds.FIELD_WARN_T:g} T: was a value in mT or mm read as T or m?", stacklevel=3)
+    return bmax

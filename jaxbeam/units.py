@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 
 __all__ = ["m", "cm", "mm", "um", "T", "mT", "uT", "G", "A", "mA", "kA", "N", "mN", "Pa", "kPa", "MPa", "GPa",
-           "deg", "s", "ms", "kg", "g", "parse_quantity", "UNITS"]
+           "deg", "s", "ms", "kg", "g", "W", "kW", "ohm", "parse_quantity", "UNITS", "SI_UNIT"]
 
 m, cm, mm, um = 1.0, 1e-2, 1e-3, 1e-6
 T, mT, uT, G = 1.0, 1e-3, 1e-6, 1e-4
@@ -21,6 +21,8 @@ Pa, kPa, MPa, GPa = 1.0, 1e3, 1e6, 1e9
 s, ms = 1.0, 1e-3
 kg, g = 1.0, 1e-3
 deg = 3.141592653589793 / 180.0
+W, kW = 1.0, 1e3
+ohm = 1.0
 
 #: unit symbol -> (factor to SI, dimension)
 UNITS = {
@@ -32,7 +34,22 @@ UNITS = {
     "Pa": (Pa, "pressure"), "kPa": (kPa, "pressure"), "MPa": (MPa, "pressure"), "GPa": (GPa, "pressure"),
     "s": (s, "time"), "ms": (ms, "time"), "kg": (kg, "mass"), "g": (g, "mass"),
     "deg": (deg, "angle"), "rad": (1.0, "angle"), "A*m^2": (1.0, "dipole moment"), "A m^2": (1.0, "dipole moment"),
+    "Am2": (1.0, "dipole moment"),
+    # spellings without spaces or symbols also serve as key suffixes in scene files (radius_mm = 40)
+    "m2": (1.0, "area"), "cm2": (1e-4, "area"), "mm2": (1e-6, "area"), "m^2": (1.0, "area"), "cm^2": (1e-4, "area"),
+    "mm^2": (1e-6, "area"),
+    "kg/m^3": (1.0, "density"), "kg/m3": (1.0, "density"), "kg_m3": (1.0, "density"), "g/cm^3": (1e3, "density"),
+    "g/cm3": (1e3, "density"), "g_cm3": (1e3, "density"),
+    "ohm": (ohm, "resistance"), "Ohm": (ohm, "resistance"), "Ω": (ohm, "resistance"), "mohm": (1e-3, "resistance"),
+    "W": (W, "power"), "kW": (kW, "power"), "mW": (1e-3, "power"),
+    "rad/s": (1.0, "angular velocity"), "rad_per_s": (1.0, "angular velocity"), "deg/s": (deg, "angular velocity"),
+    "deg_per_s": (deg, "angular velocity"), "rpm": (2 * 3.141592653589793 / 60.0, "angular velocity"),
 }
+
+#: dimension -> the SI unit symbol (how scene files write a normalised quantity, e.g. ``radius_m``)
+SI_UNIT = {"length": "m", "flux density": "T", "current": "A", "force": "N", "pressure": "Pa", "time": "s",
+           "mass": "kg", "angle": "rad", "dipole moment": "Am2", "area": "m2", "density": "kg_m3",
+           "resistance": "ohm", "power": "W", "angular velocity": "rad_per_s"}
 
 _RX = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S.*?)?\s*$")
 
