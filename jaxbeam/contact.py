@@ -17,10 +17,10 @@ through a thin edge or a convex bump between its nodes.
 smoothing layer ``δ`` (m). Its normal force per length ``e'(p)`` is ``k p²/(2δ)`` then
 ``k(p − δ/2)``, so a line load ``w ≥ kδ/2`` is carried at the penetration ``δ/2 + w/k``
 (:meth:`Contact.penetration`): that is the stated tolerance. :meth:`Contact.for_rod` picks
-``k = max(EI/h⁴, w/(0.75·tol))`` and ``δ = tol/2``: the beam-on-foundation length
-``(EI/k)^¼`` of the contact is at most the element length (a stiffer penalty makes features the
-mesh cannot resolve and only stiffens the step), and the design load ``w`` (default: the rod's
-weight per length at 1 g) penetrates by at most ``tol``. The forces are minus the gradient of the
+``k = max(min_j EI_j/h_j⁴, w/(0.75·tol))`` and ``δ = tol/2``: the beam-on-foundation length
+``(EI/k)^¼`` of the contact is at most the softest element's length (a stiffer penalty makes
+features the mesh cannot resolve and only stiffens the step), and the design load ``w``
+(default: the rod's weight per length at 1 g) penetrates by at most ``tol``. The forces are minus the gradient of the
 energy (positions only: the torque of a normal force on a round section is zero), so the implicit
 integrators' Newton and :func:`jaxbeam.solve_static` see the contact stiffness through their
 usual automatic Jacobians, and derivatives flow through it. A penalty, not a log barrier: a
@@ -30,17 +30,23 @@ undefined energy, which large implicit steps need.
 **Friction** (:class:`Friction`): regularised Coulomb at each Gauss point, on the velocity of the
 surface point ``x − r n`` relative to the wall, ``v_c = v(x) + ω(x) × (−r n) − v_wall`` (``n``
 the unit normal, ``v``, spatial ``ω`` interpolated like ``x``), split in the tangent plane into
-the rod's axial direction ``a`` (its tangent projected on the plane) and the transverse rest:
+its component ``v_a`` along the rod's axial direction ``a`` (its tangent projected on the plane)
+and the transverse rest ``v_⊥``. The friction cone is elliptic (anisotropic Coulomb):
 
-    f = −f_n [μ_a v_a/√(v_a² + v_s²) a + μ_t v_⊥/√(|v_⊥|² + v_s²)]     per unit length,
+    f = −f_n (μ_a² v_a a + μ_t² v_⊥) / √(μ_a² v_a² + μ_t² |v_⊥|² + μ̄² v_s²)     per unit length,
 
-``f_n = e'(p)`` the normal force of the same configuration, ``v_s`` the stick velocity (below it
-the force is viscous, ``μ f_n v/v_s``; above it, within ``½(v_s/v)²`` of Coulomb's ``μ f_n``). It is
-the gradient in the velocity of the convex pseudo-potential ``f_n(μ_a√(v_a²+v_s²) +
-μ_t√(|v_⊥|²+v_s²))``; applied at the surface point, it gives the nodes forces and the torque
-``(−r n) × f`` — friction acts on the spin too (torque transmission when the proximal end is
-rotated). The normal force is **not lagged**: it is evaluated at the configuration the friction
-acts on (the end of the step, or the midpoint), inside the implicit solve, and Newton
+``μ̄² = ½(μ_a² + μ_t²)``, ``f_n = e'(p)`` the normal force of the same configuration, ``v_s`` the
+stick velocity, measured in the cone's norm ``√(μ_a² v_a² + μ_t² |v_⊥|²)/μ̄``: the force is viscous
+below ``v_s μ̄/μ_a`` sliding axially and ``v_s μ̄/μ_t`` transversely (``v_s`` in every direction when
+the cone is round); above, it tends to ``μ_a f_n`` sliding axially,
+``μ_t f_n`` sliding transversely and ``μ f_n`` in every direction when ``μ_a = μ_t = μ``
+(isotropic Coulomb — not ``√2 μ f_n`` obliquely, as two separately regularised components would
+give). It is the gradient in the velocity of the convex pseudo-potential
+``f_n √(μ_a² v_a² + μ_t² |v_⊥|² + μ̄² v_s²)``; applied at the surface point, it gives the nodes
+forces and the torque ``(−r n) × f`` — friction acts on the spin too (torque transmission when
+the proximal end is rotated). The normal force is **not lagged**: it is evaluated at the
+configuration the friction acts on (the end of the step, or the midpoint), inside the implicit
+solve, and Newton
 differentiates it. The integrators call it as a dissipative force: the explicit step and
 :func:`jaxbeam.dissipative_forces` with the step's velocities ``(φ − φ_prev)/Δt``,
 ``log(R_prevᵀR)/Δt`` (discrete Lagrange–d'Alembert), generalized-α with its ``v_{n+1}``,
@@ -70,8 +76,10 @@ __all__ = [
 
 
 class Friction(eqx.Module):
-    """Regularised Coulomb friction: ``axial`` and ``transverse`` coefficients (≥ 0) and the stick
-    velocity ``stick_velocity`` (m/s, > 0) below which the force is viscous (see the module
+    """Regularised Coulomb friction with an elliptic cone: ``axial`` and ``transverse``
+    coefficients (≥ 0) and the stick velocity ``stick_velocity`` (m/s, > 0) below which the force
+    is viscous (exactly so when the coefficients are equal; sliding along an axis of an elongated
+    cone the threshold is scaled by μ̄/μ, μ̄² the mean of the squared coefficients: see the module
     docstring)."""
 
     axial: jax.Array
@@ -115,15 +123,20 @@ class Contact(eqx.Module):
     @classmethod
     def for_rod(cls, rod, obstacles, radius, *, tolerance=None, load=None, friction=None, n_points=3):
         """Contact with the stiffness set from the rod: ``δ = tolerance/2`` and
-        ``k = max(max EI/min h⁴, load/(0.75·tolerance))``, so that a line load ``load`` (N/m,
+        ``k = max(min_j EI_j/h_j⁴, load/(0.75·tolerance))``, so that a line load ``load`` (N/m,
         default the rod's largest weight per length at 9.81 m/s²) penetrates by at most
-        ``tolerance`` (default 2 % of the smallest radius)."""
+        ``tolerance`` (default 2 % of the smallest radius). The first term is taken at the
+        softest element (bending stiffness over element length to the fourth): a graded device's
+        stiff shaft or stiffened magnets would otherwise set a penalty far stiffer than its soft
+        tip resolves, and a stiffer penalty only makes the implicit step's Newton harder. Where
+        the field or the feeder presses the rod on a wall much harder than its weight (a
+        magnetic tip), pass that line load as ``load`` to keep the stated tolerance."""
         r = jnp.asarray(radius, rod.dtype)
         tol = 0.02 * jnp.min(r) if tolerance is None else jnp.asarray(tolerance, rod.dtype)
         check_positive("tolerance (penetration)", tol)
         w = 9.81 * jnp.max(rod.rhoA) if load is None else jnp.asarray(load, rod.dtype)
         check_positive("load (design line load)", w)
-        k = jnp.maximum(jnp.max(rod.K[:, 1:]) / jnp.min(rod.h) ** 4, w / (0.75 * tol))
+        k = jnp.maximum(jnp.min(jnp.min(rod.K[:, 1:], -1) / rod.h**4), w / (0.75 * tol))
         obstacles = obstacles if isinstance(obstacles, tuple) else (obstacles,)
         return cls(obstacles, r, k, 0.5 * tol, friction=friction, n_points=n_points)
 
@@ -204,6 +217,7 @@ def friction_forces(contact, rod, phi, R, v, omega, t):
     e = safe_unit(chord)
     mu_a, mu_t, vs = (jnp.asarray(fr.axial, dtype), jnp.asarray(fr.transverse, dtype),
                       jnp.asarray(fr.stick_velocity, dtype))
+    m2 = jnp.maximum(0.5 * (mu_a * mu_a + mu_t * mu_t), jnp.finfo(dtype).tiny ** 0.5)  # μ̄² (> 0 if μ = 0)
 
     def point(o, pa, pb, va, vb, wa, wb, ej, rj, sg):
         x = (1 - sg) * pa + sg * pb
@@ -217,7 +231,8 @@ def friction_forces(contact, rod, phi, R, v, omega, t):
         a = safe_unit(a)
         va_ = jnp.dot(vt, a)
         vp = vt - va_ * a
-        F = -fn * (mu_a * va_ / jnp.sqrt(va_ * va_ + vs * vs) * a + mu_t * vp / jnp.sqrt(jnp.sum(vp * vp) + vs * vs))
+        q = mu_a * mu_a * va_ * va_ + mu_t * mu_t * jnp.sum(vp * vp) + m2 * vs * vs
+        F = -fn * (mu_a * mu_a * va_ * a + mu_t * mu_t * vp) / jnp.sqrt(q)
         return F, jnp.cross(c, F)
 
     f = jnp.zeros_like(phi)

@@ -191,11 +191,12 @@ def graded_rod(segments, magnets=(), *, stiffening=100.0, origin=(0.0, 0.0, 0.0)
     return add_magnets(rod, magnets, stiffening=stiffening) if magnets else rod
 
 
-def device_from_case(case, n_shaft=10, n_tip=10, *, stiffening=100.0, dtype=None):
+def device_from_case(case, n_shaft=10, n_tip=10, *, stiffening=100.0, dtype=None, origin=(0.0, 0.0, 0.0),
+                     direction=(1.0, 0.0, 0.0)):
     """``(rod, magnets)`` of a catheter case (a dict, or a path to its JSON, in the format of
     the navigation case C1: ``shaft``/``tip`` with length, modulus, Poisson ratio and density,
     tube diameters, and ``magnets`` placed from the start of the tip segment), straight along
-    ``e_x`` from the origin, base (node 0) at the shaft's proximal end."""
+    ``direction`` from ``origin``, base (node 0) at the shaft's proximal end."""
     if not isinstance(case, dict):
         with open(case) as fh:
             case = json.load(fh)
@@ -209,9 +210,9 @@ def device_from_case(case, n_shaft=10, n_tip=10, *, stiffening=100.0, dtype=None
     shaft = float(case["shaft"]["length_m"])
     mags = []
     for i, m in enumerate(case.get("magnets", ())):
-        direction = m.get("magnetisation_direction", "along the rod axis, towards the tip")
-        if "towards the tip" not in direction:
-            raise ValueError(f"magnets[{i}] magnetisation_direction {direction!r} is not understood")
+        sense = m.get("magnetisation_direction", "along the rod axis, towards the tip")
+        if "towards the tip" not in sense:
+            raise ValueError(f"magnets[{i}] magnetisation_direction {sense!r} is not understood")
         mags.append(RingMagnet(shaft + m["at_arclength_from_tip_start_m"], m["length_m"], m["outer_diameter_m"],
                                m.get("inner_diameter_m", 0.0), m["remanence_T"], m.get("density_kg_m3", 7500.0)))
-    return graded_rod(segs, mags, stiffening=stiffening, dtype=dtype), tuple(mags)
+    return graded_rod(segs, mags, stiffening=stiffening, dtype=dtype, origin=origin, direction=direction), tuple(mags)

@@ -104,7 +104,8 @@ def planar_forces(scene, xz, theta, t):
 
 
 def check_planar(scene: Scene, atol=1e-12):
-    """Raise ``ValueError`` naming the part of ``scene`` that is not planar in x–z (rest shape,
+    """Raise ``ValueError`` naming the part of ``scene`` that is not planar in x–z or that the
+    planar model does not have (an inextensibility constraint, contact, fluid; rest shape,
     rest frames, gravity, a uniform field, the magnetisation or a load out of plane: a force along
     y or a moment/torque about x or z of an :class:`EndForce`, :class:`DistributedForce`,
     :class:`EndMoment` or :class:`DistributedTorque`). Returns ``scene``. Loads of other types and
@@ -112,6 +113,10 @@ def check_planar(scene: Scene, atol=1e-12):
     if scene.constraint is not None:
         raise ValueError("the planar model does not support constraint=Inextensible(); use the 3D "
                          "GeneralizedAlpha or ImplicitMidpoint for the Kirchhoff rod")
+    for part in ("contact", "fluid"):
+        if getattr(scene, part, None) is not None:
+            raise ValueError(f"the planar model does not support scene.{part} (wall contact, friction and fluid "
+                             "forces are 3D terms); use the 3D integrators or solve_static")
     rod = scene.rod
     vals = {
         "rod.rest_phi (y components)": concrete(rod.rest_phi[:, 1]),

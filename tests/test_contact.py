@@ -140,8 +140,9 @@ def incline_scene(alpha, vs=1e-4, n=4):
 @pytest.mark.slow
 def test_incline_sliding_and_sticking():
     """Sliding (tan α > μ): acceleration g(sin α − μ cos α). Sticking (tan α < μ): the regularised
-    law creeps at the velocity where μN v/√(v² + v_s²) = mg sin α, v = v_s ρ/√(1 − ρ²) with
-    ρ = tan α/μ (measured from displacements, which the explicit step's friction sees)."""
+    law creeps at the velocity where μN v/√(v² + v_s'²) = mg sin α, v = v_s' ρ/√(1 − ρ²) with
+    ρ = tan α/μ and the axial stick velocity v_s' = v_s μ̄/μ_a (measured from displacements, which
+    the explicit step's friction sees)."""
     T = 0.05
     scene, phi0 = incline_scene(ALPHA_SLIDE)
     sol = jb.simulate(scene, jb.ExplicitLGVI(dt=2e-5), scene.initial_state(phi=phi0), t1=T, ts=[T / 2, T])
@@ -154,7 +155,8 @@ def test_incline_sliding_and_sticking():
     x = np.asarray(sol.states.phi[:, :, 0].mean(1))
     creep = (x[1] - x[0]) / (T / 2)
     rho = np.tan(ALPHA_STICK) / MU
-    assert abs(creep - 1e-4 * rho / np.sqrt(1 - rho**2)) < 1e-2 * creep
+    vs_axial = 1e-4 * np.sqrt(0.5 * (MU**2 + (2 * MU) ** 2)) / MU  # v_s μ̄/μ_a (elliptic cone, μ_t = 2μ_a)
+    assert abs(creep - vs_axial * rho / np.sqrt(1 - rho**2)) < 1e-2 * creep
 
 
 @pytest.mark.slow

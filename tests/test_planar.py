@@ -44,3 +44,19 @@ def test_non_planar_scene_is_refused():
         check_planar(bad)
     with pytest.raises(ValueError, match="not planar"):
         jb.simulate(bad, PlanarLGVI(dt=2e-5), t1=2e-4)
+
+
+def test_contact_and_fluid_are_refused_by_the_planar_model():
+    """The planar model has no contact or fluid terms: a scene with them is refused, not run
+    without them."""
+    from jaxbeam.contact import Contact
+    from jaxbeam.fluid import Fluid
+    from jaxbeam.obstacles import HalfSpace
+
+    rod = jb.Rod.straight(0.1, 4, jb.CircularSection(1e-3), jb.Material(E=1e6, rho=1e3, nu=0.5))
+    floor = Contact.for_rod(rod, (HalfSpace((0.0, 0.0, -0.01), (0.0, 0.0, 1.0)),), 1e-3)
+    for kw, name in (({"contact": floor}, "scene.contact"), ({"fluid": Fluid.blood(1e-3)}, "scene.fluid")):
+        with pytest.raises(ValueError, match=name.replace(".", r"\.")):
+            check_planar(jb.Scene(rod, left=jb.Clamped(), **kw))
+        with pytest.raises(ValueError, match=name.replace(".", r"\.")):
+            jb.solve_static(jb.Scene(rod, left=jb.Clamped(), **kw), model="planar")
