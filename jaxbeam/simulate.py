@@ -594,6 +594,20 @@ def _prepend(first, rest):
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None].astype(b.dtype), b]), first, rest)
 
 
+def _contact_hint(scene, integrator):
+    """What to try when a scene with wall contact fails: the penalty is the stiffest term."""
+    if getattr(scene, "contact", None) is None:
+        return ""
+    k = concrete(scene.contact.stiffness)
+    stiff = f" (stiffness {float(np.max(k)):.3g} N/m²)" if k is not None else ""
+    rho = getattr(integrator, "rho_inf", None)
+    damp = (f"; with contact, GeneralizedAlpha(rho_inf=0.0) damps the unresolved penalty modes an impact excites "
+            f"(this run: rho_inf = {rho:g})" if isinstance(rho, (int, float)) and rho > 0 else "")
+    return (f", in a scene with wall contact{stiff}: contact may be too stiff for the step{damp}; switch fields "
+            "and loads on over a few steps instead of at once, or soften the penalty (Contact.for_rod with a "
+            "larger tolerance)")
+
+
 def check_solution(sol, scene, integrator):
     """Raise :class:`SimulationError` for the earliest failure of ``sol`` (its :class:`RESULTS`
     item's message, with the integrator, step and time put in), or return ``sol``. Traced step
@@ -615,5 +629,6 @@ def check_solution(sol, scene, integrator):
         return sol
     item, k = next((it, int(concrete(k))) for it, k in steps if bool(result == it))
     detail = f" with dt = {sol.dt:.3g} s" if item is RESULTS.nonfinite_state else ""
+    detail += _contact_hint(scene, integrator) if item is not RESULTS.mesh_too_coarse else ""
     raise SimulationError(failure_message(item, step=k, time=sol.t0 + k * sol.dt, who=type(integrator).__name__,
                                           detail=detail))

@@ -449,3 +449,14 @@ def test_scene_file_contact_and_fluid():
     for key in ("contact.friction.speed", "contact.friction.axial", "contact.obstacles[0].height",
                 "contact.obstacles[1].vessels[1].radius"):
         assert key in msg
+
+
+@pytest.mark.slow
+def test_a_contact_failure_names_contact_and_the_remedy():
+    """A generalized-α step that cannot converge on a scene with wall contact says the contact may
+    be too stiff for the step and names the remedies (ρ∞ = 0, ramped loads, a softer penalty)."""
+    rod = rod_of(6, 0.1, origin=(0.0, 0.0, 0.2 * R_ROD))  # starts 80 % of its radius into the floor
+    c = Contact((HalfSpace(),), R_ROD, 1e9, 1e-6, max_initial_penetration=1.0)
+    scene = jb.Scene(rod, gravity=jnp.array([0.0, 0.0, -9.81]), contact=c)
+    with pytest.raises(jb.SimulationError, match=r"wall contact \(stiffness 1e\+09 N/m²\).*rho_inf=0\.0.*tolerance"):
+        jb.simulate(scene, jb.GeneralizedAlpha(dt=1e-2, max_iter=2), t1=2e-2)
