@@ -9,13 +9,18 @@ independent point sets (vmapped), compiled once (``compile_s``) and timed as the
 runs (``wall_s``). Records ``source, n_points, batch, wall_s, compile_s`` go to
 ``benchmarks/results/fields.json``. A second table gives, for the C1 catheter in the eight-coil
 system, the time of the magnetic forces against all applied forces (elastic + gravity +
-magnetic) of one step (``case = "force_share"``, with ``share``).
+magnetic) of one step (``case = "force_share"``, with ``share``), and the share of a whole
+rollout step (generalized-α and explicit) spent in the eight-coil field against the same scene in
+a uniform field (``case = "step_share"``, :func:`step_share`).
 """
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
+
+os.environ.setdefault("JAXBEAM_NO_COMPILATION_CACHE", "1")  # compile_s: a fresh compilation, not a disk read
 
 import jax
 
@@ -24,10 +29,12 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import jaxbeam as jb  # noqa: E402
 from _timing import compile_and_time  # noqa: E402
+
+import jaxbeam as jb  # noqa: E402
 from jaxbeam import coils, devices, magnets  # noqa: E402
 from jaxbeam.energy import applied_forces, magnetic_forces  # noqa: E402
+
 
 def octo_coils(kind="loop"):
     """The eight coils of :func:`jaxbeam.coils.eight_coil_geometry` (0.12 m from the centre):
@@ -55,6 +62,57 @@ def field_and_jacobian(field):
         return field(x, 0.0), jax.jacfwd(lambda y: field(y, 0.0))(x)
 
     return jax.vmap(jax.vmap(per_point))
+
+
+def step_share(quick):
+    """Share of a rollout step spent in the field: the C1-like catheter of the example
+    ``design_coil_currents`` (tip at the centre of the eight loop coils, currents on) rolled out
+    10 steps from rest by generalized-α (dt = 10 ms; Newton with the coloured-JVP Jacobian: the
+    field and its derivatives are evaluated at every iteration) and by the explicit LGVI
+    (at its stability limit, one force evaluation per step), against the same scene with the coils replaced
+    by the uniform field they make at the tip. Per Newton iteration for generalized-α (the two
+    runs may iterate differently); ``share = 1 − t_uniform/t_coils``."""
+    from _timing import time_interleaved
+
+    from jaxbeam.stability import explicit_stability_limit
+
+    recs = []
+    for n_tip in (10,) if quick else (10, 40):
+        rod = devices.graded_rod([
+            devices.Segment(0.10, 10, jb.TubeSection(0.000665, 0.0004), jb.Material(E=1.7e8, nu=0.45, rho=1100.0)),
+            devices.Segment(0.034, n_tip, jb.TubeSection(0.000665, 0.0004), jb.Material(E=2.1e7, nu=0.45, rho=1100.0))],
+            [devices.RingMagnet(0.10, 0.004, 0.00133, 0.00086, 1.45), devices.RingMagnet(0.13, 0.004, 0.00133, 0.00086, 1.45)],
+            origin=(-0.134, 0.0, 0.0))
+        cs = [coils.LoopCoil(0.04, centre=c, axis=a, turns=500) for c, a in zip(*coils.eight_coil_geometry(0.12))]
+        field = coils.CoilSystem(cs, jnp.array([3.0, -2.0, 1.0, 4.0, -1.0, 2.0, -3.0, 0.5]))
+        uniform = jb.UniformField(field(rod.rest_phi[-1], 0.0))
+        g = jnp.array([0.0, 0.0, -9.81])
+        scenes = {name: jb.Scene(rod, gravity=g, field=f, drag=jb.Drag(c=0.01)) for name, f in
+                  (("coils", field), ("uniform", uniform))}
+        dt_explicit = 0.5 * float(explicit_stability_limit(scenes["coils"]).dt_max)
+        for integ_name, integ in (("generalized_alpha", jb.GeneralizedAlpha(dt=0.01)),
+                                  ("explicit_lgvi", jb.ExplicitLGVI(dt=dt_explicit))):
+            def run(scene):
+                def f(_):
+                    sol = jb.simulate(scene, integ, t1=10 * integ.dt, save_every=1, throw=False,
+                                      checkpoint=jb.NoCheckpoint())
+                    return sol.states.phi[-1], jnp.sum(sol.iterations)
+                return f
+
+            (cc, wc, oc), (cu, wu, ou) = time_interleaved([run(scenes["coils"]), run(scenes["uniform"])],
+                                                         jnp.zeros(()), repeat=5)
+            it_c, it_u = (int(o(jnp.zeros(()))[1]) for o in (oc, ou))
+            share = 1.0 - wu / wc
+            if integ_name == "generalized_alpha" and it_c > 0 and it_u > 0:
+                share = 1.0 - (wu / it_u) / (wc / it_c)  # per Newton iteration
+            recs.append(dict(case="step_share", source="coil_system_8_loops", integrator=integ_name,
+                             n_points=rod.n_nodes, batch=1, steps=10, dt=integ.dt, wall_s=wc / 10, compile_s=cc,
+                             uniform_wall_s=wu / 10, uniform_compile_s=cu, newton_iterations=it_c,
+                             uniform_newton_iterations=it_u, share=share))
+            print(f"step share {integ_name} N={rod.n_elements}: coils {wc / 10 * 1e3:.3f} ms/step "
+                  f"({it_c} iterations), uniform {wu / 10 * 1e3:.3f} ms/step ({it_u}): field "
+                  f"{100 * share:.0f} % of the step", flush=True)
+    return recs
 
 
 def main(argv=None):
@@ -93,6 +151,7 @@ def main(argv=None):
                          wall_s=wm, compile_s=cm, applied_wall_s=wa, applied_compile_s=ca, share=wm / wa))
         print(f"force share N={rod.n_elements}: magnetic {wm * 1e6:.1f} us of applied {wa * 1e6:.1f} us "
               f"({100 * wm / wa:.0f} %)")
+    recs += step_share(args.quick)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(dict(device=jax.devices()[0].device_kind, records=recs), indent=1))
     print("wrote", args.json)
