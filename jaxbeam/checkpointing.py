@@ -87,6 +87,7 @@ def as_checkpoint(checkpoint, *, stacklevel: int = 3) -> AbstractCheckpoint:
     ``DeprecationWarning`` naming the new spelling; anything else is a ``ValueError``."""
     if isinstance(checkpoint, AbstractCheckpoint):
         return checkpoint
+    key: bool | str
     if isinstance(checkpoint, (bool, np.bool_)):
         key = bool(checkpoint)
     elif isinstance(checkpoint, str) and checkpoint == "steps":

@@ -41,7 +41,7 @@ def default_cache_dir() -> Path:
 
 def compilation_cache_dir() -> str | None:
     """The folder JAX's persistent compilation cache writes to, or ``None`` when it is off."""
-    return jax.config.jax_compilation_cache_dir or None
+    return jax.config.values["jax_compilation_cache_dir"] or None  # (Config's attributes are dynamic)
 
 
 def enable_compilation_cache(path: str | os.PathLike | None = None, *, min_compile_time_s: float = 0.0,

@@ -58,10 +58,11 @@ def energies(scene: Scene, state: RodState, t=0.0) -> Energies:
 def field_power(scene: Scene, state: RodState, t):
     """The last term of (3.14): −Σ_j (∂_t b(φ_j, t))ᵀ R_j μ_j, the power fed in by a time-varying
     field (zero for a static one)."""
-    if scene.field is None:
+    field = scene.field
+    if field is None:
         return jnp.zeros((), state.phi.dtype)
     t = jnp.asarray(t, state.phi.dtype)
-    db = jax.vmap(lambda x: jax.jvp(lambda s: scene.field(x, s), (t,), (jnp.ones_like(t),))[1])(state.phi)
+    db = jax.vmap(lambda x: jax.jvp(lambda s: field(x, s), (t,), (jnp.ones_like(t),))[1])(state.phi)
     m_space = mv(state.R, scene.rod.node_dipole())
     return -jnp.sum(db * m_space)
 

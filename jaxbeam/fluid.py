@@ -56,11 +56,11 @@ class Fluid(eqx.Module):
     off) and the flow velocity ``flow(x, t) -> (3,)`` (m/s; None: fluid at rest)."""
 
     radius: jax.Array
-    density: jax.Array = BLOOD_DENSITY
-    viscosity: jax.Array = BLOOD_VISCOSITY
+    density: float | jax.Array = BLOOD_DENSITY
+    viscosity: float | jax.Array = BLOOD_VISCOSITY
     c_tangential: jax.Array | None = None
     c_normal: jax.Array | None = None
-    drag_coefficient: jax.Array = 0.0
+    drag_coefficient: float | jax.Array = 0.0
     flow: Callable | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):

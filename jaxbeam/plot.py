@@ -322,7 +322,7 @@ def plot_results(results, folder, gif=True, vtk=False, frames=40, mp4=None) -> l
         import jax.numpy as jnp
 
         # a float64 file is drawn in float32 where JAX runs without x64 (the pictures need no more)
-        scene = r.spec().build_scene(None if jax.config.jax_enable_x64 else jnp.float32)
+        scene = r.spec().build_scene(None if jax.config.values["jax_enable_x64"] else jnp.float32)
         field, gravity = scene_directions(scene, ts, phi)
     except Exception as e:  # noqa: BLE001 - pictures of the trajectory need no scene
         print(f"jaxbeam plot: field/gravity arrows and strains skipped ({e})")

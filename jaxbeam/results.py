@@ -290,7 +290,7 @@ class RunInfo:
                 + (f" (resumed at save {self.resumed_from})" if self.resumed_from else "")
                 + ("" if self.complete else " [incomplete]") + ".")
         comp, rate = self.compile_seconds, self.steps_per_second
-        if comp is None:
+        if comp is None or rate is None:  # (both or neither: one chunk only)
             roll = f"{rollout:.3g} s rollout (compilation included; a run of several chunks separates it)"
         else:
             roll = (f"{rollout:.3g} s rollout (≈{comp:.3g} s compiling + {rollout - comp:.3g} s stepping at "
@@ -440,9 +440,10 @@ def run_to_file(spec, path, *, resume=False, chunk_saves=None, progress=None, fm
         bad, unconv, coarse = flags
         failed = bad >= 0 or unconv >= 0 or coarse >= 0
         if failed and throw:  # the chunks before it are written; the error names the step and time
-            sol = Solution(ts=jnp.asarray(ts_all[n:m]), states=None, iterations=None, residual=None, converged=None,
-                           failed_step=jnp.asarray(bad), unconverged_step=jnp.asarray(unconv),
-                           coarse_step=jnp.asarray(coarse), dt=rs.dt, t0=t_a)
+            states, stats = jax.tree.map(lambda a: a[: m - n], (out[0], out[1]))  # the chunk's saves
+            sol = Solution(ts=jnp.asarray(ts_all[n:m]), states=states, iterations=stats.iterations,
+                           residual=stats.residual, converged=stats.converged, failed_step=jnp.asarray(bad),
+                           unconverged_step=jnp.asarray(unconv), coarse_step=jnp.asarray(coarse), dt=rs.dt, t0=t_a)
             check_solution(sol, scene, integrator)
         t = time.perf_counter()
         w.append(rows, {"complete": m == len(ts_all) and not failed,

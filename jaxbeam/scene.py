@@ -73,8 +73,8 @@ class Drag(eqx.Module):
     """External viscous drag per unit length: force ``−c v`` (``c`` in N·s/m²) and torque
     ``−c_rot ω`` (``c_rot`` in N·s), scalars or per node ``(N+1,)``."""
 
-    c: jax.Array = 0.0
-    c_rot: jax.Array = 0.0
+    c: float | jax.Array = 0.0
+    c_rot: float | jax.Array = 0.0
 
     def __check_init__(self):
         check_nonnegative("Drag.c", self.c)

@@ -60,8 +60,8 @@ def batch_size(batch) -> int:
     leaves = [x for x in jax.tree.leaves(batch) if eqx.is_array(x)]
     if not leaves:
         raise ValueError("batch has no array leaves: nothing to map over")
-    sizes = {x.shape[0] if x.ndim else None for x in leaves}
-    if None in sizes or len(sizes) != 1:
+    sizes = {int(x.shape[0]) for x in leaves if x.ndim}
+    if len(sizes) != 1 or any(x.ndim == 0 for x in leaves):
         shapes = sorted({tuple(x.shape) for x in leaves})[:4]
         raise ValueError(f"every array leaf of the batch needs the same leading batch axis; got shapes {shapes}")
     return sizes.pop()
