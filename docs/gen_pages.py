@@ -238,6 +238,19 @@ BENCHMARKS = {
         "uncut rollout: one compiled rollout whose save count is traced, chunks sized to about a "
         "second of computing, and the host work outside the rollout.",
     ),
+    "contact": (
+        "Contact and friction",
+        "python benchmarks/contact.py [--quick] [--json PATH] [--parts a,b,c,step] [--no-pyelastica]",
+        "(a) `feed_bend`: work–precision of a guidewire fed into a 90° bend with friction, the explicit "
+        "integrator and generalized-α against a fine-step generalized-α reference (`error`: tip path, "
+        "`force_error`: feeder force; records `reference` hold its own Richardson estimate). (b) "
+        "`incline_slide`, `incline_stick`, `floor_stop`: a rod on a plane with friction in jaxbeam and "
+        "in PyElastica (`RodPlaneContactWithAnisotropicFriction`), same parameters and run, errors "
+        "against the analytic answers. (c) `cost_*`: contact cost per step over the free-space step "
+        "(`ratio`) by element count and by vessel-tree segment count (`primitives`). `feed_tube`: the "
+        "largest generalized-α step on a fed rod against the explicit stable step. Details in the "
+        "script's docstring.",
+    ),
 }
 
 #: Fields not shown in the tables (long, nested or constant across records).
