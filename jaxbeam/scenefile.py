@@ -33,6 +33,7 @@ __all__ = [
     "dump_toml",
     "INTEGRATORS",
     "UNITS",
+    "warn_strong_field",
 ]
 
 #: Units of every physical key (documentation and error messages). Arrays share their key's unit.
