@@ -21,6 +21,7 @@ nav:
       - Model and API overview: guide/model.md
       - Dynamics and integrators: guide/dynamics.md
       - Statics and modes: guide/statics.md
+      - Contact, friction, feeding and fluid: guide/contact.md
       - Gradients: guide/gradients.md
       - Speed, precision and compilation: guide/performance.md
       - Command line: guide/cli.md
@@ -36,6 +37,7 @@ nav:
       - Material identification: tutorials/identify_material.md
       - Inverse statics: tutorials/inverse_statics.md
       - Multi-start search (64 designs, one call): tutorials/multistart_search.md
+      - Catheter navigation through a bifurcation: tutorials/catheter_navigation.md
   - Batches on many devices: distributed.md
   - Benchmarks: benchmarks.md
   - API reference: reference/

@@ -27,6 +27,8 @@ SMALL = {
                                                        "inverse_statics_path.json", "inverse_statics_stiffness.json"]),
     "multistart_search": (["--n", "6", "--iters", "2", "--grid", "2"], ["multistart_search.png", "multistart_search.json"]),
     "design_coil_currents": (["--n", "6", "--iters", "2"], ["design_coil_currents.png", "design_coil_currents.json"]),
+    "catheter_navigation": (["--n", "6", "--iters", "2", "--t1", "0.2", "--branch", "left"],
+                            ["catheter_navigation.png", "catheter_navigation.gif", "catheter_navigation.json"]),
     "quickstart": ([], []),  # the README's example as it stands (N = 20); writes quickstart.png into its folder
 }
 
