@@ -60,6 +60,7 @@ UNITS = {
     "contact.obstacles.centre": "m", "contact.obstacles.radius": "m", "contact.obstacles.a": "m",
     "contact.obstacles.b": "m", "contact.obstacles.axis": "1 (direction)", "contact.obstacles.start": "1 (direction)",
     "contact.obstacles.bend_radius": "m", "contact.obstacles.angle": "rad", "contact.obstacles.smoothing": "m",
+    "contact.obstacles.spacing": "m", "contact.obstacles.margin": "m", "contact.obstacles.scale": "m per file unit",
     "contact.obstacles.vessels.centreline": "m", "contact.obstacles.vessels.radius": "m",
     "fluid.density": "kg/m³", "fluid.viscosity": "Pa·s", "fluid.radius": "m", "fluid.c_normal": "N·s/m²",
     "fluid.c_tangential": "N·s/m²", "fluid.drag_coefficient": "1",
@@ -104,6 +105,7 @@ _OBSTACLES = {
     "tube": (("a", "b", "radius"), ("capped",)),
     "torus_section": (("centre", "axis", "start", "bend_radius", "radius", "angle"), ()),
     "vessel_tree": (("vessels",), ("smoothing",)),
+    "mesh": (("file",), ("spacing", "resolution", "margin", "lumen", "scale")),
 }
 _REQUIRED_TOP = {"rod", "integrator", "output"}
 
@@ -266,6 +268,7 @@ class SceneSpec:
     data: dict
     source_text: str | None = None
     source_format: str | None = None
+    base_dir: str | None = None  # the scene file's folder: relative file names (meshes) are read from it
 
     def __eq__(self, other):
         return isinstance(other, SceneSpec) and self.data == other.data
@@ -298,11 +301,11 @@ class SceneSpec:
 
     def build(self, dtype=None):
         """``(Scene, integrator, RunSettings)`` from the description."""
-        return _build(self.data, dtype)
+        return _build(self.data, dtype, base_dir=self.base_dir)
 
     def build_scene(self, dtype=None):
         """Only the :class:`jaxbeam.Scene` (works when the integrator is not installed)."""
-        return _build(self.data, dtype, scene_only=True)
+        return _build(self.data, dtype, scene_only=True, base_dir=self.base_dir)
 
     def run_settings(self) -> RunSettings:
         return _run_settings(self.data["output"], self.data["integrator"]["dt"])
@@ -563,8 +566,15 @@ def _obstacle(V, o, p):
                     e["name"] = v["name"]
                 lst.append(e)
             out["vessels"] = lst
-        elif k == "capped":
+        elif k in ("capped", "lumen"):
             out[k] = V.boolean(o, k, p, False)
+        elif k == "file":
+            if not isinstance(o[k], str) or not o[k].strip():
+                V.err(f"{p}.file", o[k], "the name of an STL/OBJ/PLY mesh file (relative to the scene file)")
+            else:
+                out[k] = o[k]
+        elif k == "resolution":
+            out[k] = V.num(o, k, p, low=4, low_open=False, integer=True)
         elif k in ("point", "normal", "centre", "a", "b", "axis", "start"):
             out[k] = V.array(o, k, p, [(3,)])
         else:
@@ -572,14 +582,31 @@ def _obstacle(V, o, p):
     return out
 
 
-def _build_contact(c, rod, A_):
+def _build_mesh(o, p, base_dir):
+    """A :class:`~jaxbeam.mesh_sdf.MeshObstacle` from a ``kind = "mesh"`` table (the file name
+    relative to the scene file's folder, or to the working directory for scenes given as text)."""
+    from .mesh_sdf import MeshObstacle
+
+    path = Path(o["file"])
+    if not path.is_absolute() and base_dir is not None:
+        path = Path(base_dir) / path
+    if not path.is_file():
+        raise SceneFileError([(f"{p}.file", repr(o["file"]), f"an existing mesh file (looked for {path.name!r} in "
+                                                                  f"{'the scene file' if base_dir else 'the working'} folder)")])
+    kw = {k: o[k] for k in ("spacing", "resolution", "margin", "lumen", "scale") if k in o}
+    return MeshObstacle(str(path), **kw)
+
+
+def _build_contact(c, rod, A_, base_dir=None):
     from . import obstacles as O
     from .contact import Contact, Friction
 
     obs = []
-    for o in c["obstacles"]:
+    for i, o in enumerate(c["obstacles"]):
         k = o["kind"]
-        if k == "half_space":
+        if k == "mesh":
+            obs.append(_build_mesh(o, f"contact.obstacles[{i}]", base_dir))
+        elif k == "half_space":
             obs.append(O.HalfSpace(A_(o["point"]), A_(o["normal"])))
         elif k == "sphere":
             obs.append(O.Sphere(A_(o["centre"]), A_(o["radius"])))
@@ -828,7 +855,7 @@ class PiecewiseLinearScale:
         return isinstance(other, PiecewiseLinearScale) and (self.times, self.values) == (other.times, other.values)
 
 
-def _build(d, dtype=None, scene_only=False):
+def _build(d, dtype=None, scene_only=False, base_dir=None):
     import jax.numpy as jnp
 
     from . import boundary as B
@@ -921,7 +948,7 @@ def _build(d, dtype=None, scene_only=False):
     scene = Scene(rod, left=bc(d["boundary"]["left"]), right=bc(d["boundary"]["right"]),
                   gravity=A_(d["gravity"]["g"]) if "gravity" in d else None, field=field, loads=tuple(loads),
                   damping=damping, drag=drag, constraint=Inextensible() if r.get("model") == "kirchhoff" else None,
-                  contact=_build_contact(d["contact"], rod, A_) if "contact" in d else None,
+                  contact=_build_contact(d["contact"], rod, A_, base_dir) if "contact" in d else None,
                   fluid=_build_fluid(d["fluid"], A_) if "fluid" in d else None)
     warn_strong_field(scene, d)
     if scene_only:
@@ -986,7 +1013,8 @@ def load_scene(path) -> SceneSpec:
     fmt = {".toml": "toml", ".json": "json"}.get(p.suffix.lower())
     if fmt is None:
         raise SceneFileError([("(file)", repr(p.name), "a .toml or .json file")], str(p))
-    return loads_scene(p.read_text(encoding="utf-8"), fmt, str(p))
+    spec = loads_scene(p.read_text(encoding="utf-8"), fmt, str(p))
+    return dataclasses.replace(spec, base_dir=str(p.resolve().parent))
 
 
 def _clean(d):

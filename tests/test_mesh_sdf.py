@@ -136,3 +136,50 @@ def test_bad_meshes_refused_by_name(tmp_path):
         MeshObstacle(str(tmp_path / "nowhere.stl"))
     with pytest.raises(ValueError, match="MeshObstacle.spacing"):
         MeshObstacle(box, spacing=-1.0)
+
+
+MESH_SCENE = """
+[rod]
+length = 0.05
+n_elements = 4
+section = { kind = "circular", radius = 0.001 }
+material = { E = 5e6, nu = 0.5, rho = 2000.0 }
+
+[contact]
+radius = 0.001
+
+[[contact.obstacles]]
+kind = "mesh"
+file = "floor.stl"
+resolution = 32
+scale = 1e-3
+
+[integrator]
+kind = "generalized_alpha"
+dt = 1e-3
+
+[output]
+t_end = 0.01
+"""
+
+
+def test_scene_file_mesh_obstacle(tmp_path):
+    """A ``kind = "mesh"`` obstacle names its file relative to the scene file (here in mm, scaled
+    to m): the built obstacle is the mesh's distance, the file round-trips, and a missing file or
+    a bad key is refused by name."""
+    from jaxbeam.scenefile import SceneFileError, dumps_scene, load_scene, loads_scene
+
+    box = trimesh.creation.box((60.0, 60.0, 40.0))  # mm: top face at z = 20 mm
+    box.export(tmp_path / "floor.stl")
+    (tmp_path / "scene.toml").write_text(MESH_SCENE)
+    spec = load_scene(tmp_path / "scene.toml")
+    scene = spec.build_scene()
+    ob = scene.contact.obstacles[0]
+    assert isinstance(ob, MeshObstacle)
+    d = _eval(ob, np.array([[0.0, 0.0, 0.023], [0.01, -0.01, 0.021]]))
+    assert np.allclose(d, [0.003, 0.001], atol=1e-5)  # heights above the top face (m)
+    assert loads_scene(dumps_scene(spec)) == spec
+    with pytest.raises(SceneFileError, match=r"contact\.obstacles\[0\]\.file"):
+        loads_scene(MESH_SCENE).build_scene()  # text scene: looked for in the working directory
+    with pytest.raises(SceneFileError, match=r"contact\.obstacles\[0\]\.resolution"):
+        loads_scene(MESH_SCENE.replace("resolution = 32", "resolution = 2"))
