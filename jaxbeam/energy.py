@@ -19,6 +19,8 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+from jax.extend.core import Primitive
+from jax.interpreters import ad, batching, mlir
 
 from .contact import contact_energy, contact_forces, friction_forces
 from .fluid import buoyancy_energy, buoyancy_forces, fluid_drag_forces
@@ -190,62 +192,104 @@ def _stiffness_transpose(stress, res, c):
     return kp, kt - jnp.cross(res[3], c[1])
 
 
-def _apply_solve(stress, res, t):
-    """``K t``, through ``lax.custom_linear_solve`` so that reverse mode applies ``Kᵀ`` by the
-    formula above rather than transposing ``K``'s expression (JAX's transpose of its cross
-    products and slices costs more than ``K`` itself).
-
-    The system is ``[[I, 0], [−K, I]] (x₁, x₂) = (t, 0)``, whose solution is ``x₂ = K t``. ``K``
-    sits in the matrix as well as in the solve, so JAX's derivative of a transposed solve with
-    respect to the residuals (forward over reverse mode) is that of the matrix, which it
-    differentiates: correct, where with the identity as the matrix it would silently drop them."""
-    K = lambda v: _stiffness(stress, res, v)
-    add = lambda a, b: jax.tree.map(jnp.add, a, b)
-    def matvec(x):
-        k = K(x[0])
-        # a zero multiple of K in every part: JAX's derivative of the solve along the residuals
-        # (e.g. of a Newton Jacobian built by jvps) then gives every part of its right-hand side a
-        # linear term, where a part of K with no dependence on them (the translational part of a
-        # bending-only stress) would leave a constant zero, which the transpose rule refuses
-        m = 0.0 * (k[0] + k[1])
-        return (x[0][0] + m, x[0][1] + m), (x[1][0] - k[0] + m, x[1][1] - k[1] + m)
-
-    solve = lambda _, b: (b[0], add(b[1], K(b[0])))
-    transpose_solve = lambda _, c: (add(c[0], _stiffness_transpose(stress, res, c[1])), c[1])
-    # The solve's transpose rule needs every part of the right-hand side to be linear (unknown in
-    # partial evaluation): a half that is a known (hence zero) tangent, e.g. a zero that JAX
-    # instantiated, is tied to the other half by a zero multiple of it, and so is the zero block.
-    t = (t[0] + 0.0 * t[1], t[1] + 0.0 * t[0])
-    zero = jax.tree.map(lambda x: 0.0 * x, t)
-    return jax.lax.custom_linear_solve(matvec, (t, zero), solve, transpose_solve=transpose_solve)[1]
+# The stiffness product as a primitive of its own. Its transpose (reverse mode) is the closed
+# form above, not JAX's transpose of the formula's expression; its derivative along the
+# configuration is the automatic derivative of the formula; it is traced only where it is
+# lowered, once per use, so a jaxpr holds one equation per product, and a vmapped bundle of
+# tangents (a Newton Jacobian's colours) is one product of batched tangents.
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _apply_stiffness(stress, res, t):
-    """``K t`` (:func:`_apply_solve`) with its derivative written out: ``K dt`` again, plus the
-    automatic derivative of ``K``'s formula along the residuals. JAX's own rule for the solve
-    would do the same but leaves constant zeros in the right-hand side where ``t`` does not
-    depend on what is differentiated (reverse over forward mode), which its transpose refuses."""
-    return _apply_solve(stress, res, t)
+def _stiffness_fn(stress, treedef, transpose, layers):
+    """``K t`` (``transpose``: ``Kᵀ t``) as a function of the flat residuals and ``t = (δφ, α)``,
+    vmapped once per batching layer (a layer's flags say which residuals carry its batch axis,
+    at 0; the tangents always do)."""
+    def f(*xs):
+        res, t = jax.tree.unflatten(treedef, xs[:-2]), xs[-2:]
+        kp, kt = _stiffness_transpose(stress, res, t) if transpose else _stiffness(stress, res, t)
+        return [kp.astype(t[0].dtype), kt.astype(t[1].dtype)]
+
+    for flags in layers:
+        f = jax.vmap(f, in_axes=tuple(0 if b else None for b in flags) + (0, 0))
+    return f
 
 
-def _apply_stiffness_jvp(stress, primals, tangents):
-    res, t = primals
-    dres, dt = tangents
-    out = _apply_solve(stress, res, t)
-    tan = jax.tree.map(jnp.zeros_like, out)
-    if not all(_is_zero(d) for d in dt):  # (_apply_solve ties a zero half to the other)
-        tan = _apply_stiffness(stress, res, tuple(jnp.zeros_like(x) if _is_zero(d) else d for x, d in zip(t, dt)))
-    leaves, tdef = jax.tree.flatten(res)
-    dleaves = tdef.flatten_up_to(dres)
-    if not all(_is_zero(d) for d in dleaves):
-        dleaves = [jnp.zeros_like(x) if _is_zero(d) else d for x, d in zip(leaves, dleaves)]
-        _, dk = jax.jvp(lambda r: _stiffness(stress, r, t), (res,), (jax.tree.unflatten(tdef, dleaves),))
-        tan = jax.tree.map(jnp.add, tan, dk)
+def _stiffness_impl(*xs, stress, treedef, transpose, layers):
+    return _stiffness_fn(stress, treedef, transpose, layers)(*xs)
+
+
+def _stiffness_abstract(*avals, stress, treedef, transpose, layers):
+    return [jax.core.ShapedArray(a.shape, a.dtype) for a in avals[-2:]]
+
+
+def _stiffness_batch(args, dims, *, stress, treedef, transpose, layers):
+    size = next(a.shape[d] for a, d in zip(args, dims) if d is not None)
+    nres = len(args) - 2
+    moved = [jnp.moveaxis(a, d, 0) if d is not None else
+             (jnp.broadcast_to(a, (size,) + a.shape) if i >= nres else a) for i, (a, d) in enumerate(zip(args, dims))]
+    flags = tuple(d is not None for d in dims[:nres])
+    out = _stiffness_p.bind(*moved, stress=stress, treedef=treedef, transpose=transpose, layers=layers + (flags,))
+    return out, [0, 0]
+
+
+def _stiffness_jvp(primals, tangents, *, stress, treedef, transpose, layers):
+    nres = len(primals) - 2
+    kw = dict(stress=stress, treedef=treedef, transpose=transpose, layers=layers)
+    out = _stiffness_p.bind(*primals, **kw)
+    res, t = primals[:nres], primals[nres:]
+    dres, dt = tangents[:nres], tangents[nres:]
+    tan = None
+    if not all(type(d) is ad.Zero for d in dt):  # linear in t: the same product
+        tan = _stiffness_p.bind(*res, *(ad.instantiate_zeros(d) for d in dt), **kw)
+    live = [i for i, d in enumerate(dres) if type(d) is not ad.Zero]
+    if live:  # along the residuals: the automatic derivative of the formula
+        f = _stiffness_fn(**kw)
+
+        def at(*xs):
+            r = list(res)
+            for i, x in zip(live, xs):
+                r[i] = x
+            return f(*r, *t)
+
+        _, dk = jax.jvp(at, tuple(res[i] for i in live), tuple(dres[i] for i in live))
+        tan = dk if tan is None else [a + b for a, b in zip(tan, dk)]
+    if tan is None:
+        tan = [ad.Zero.from_primal_value(o) for o in out]
     return out, tan
 
 
-_apply_stiffness.defjvp(_apply_stiffness_jvp, symbolic_zeros=True)
+def _stiffness_transpose_rule(cts, *args, stress, treedef, transpose, layers):
+    nres = len(args) - 2
+    if any(ad.is_undefined_primal(a) for a in args[:nres]):
+        raise NotImplementedError("the tangent stiffness product is linear in its vector, not in its residuals")
+    t = args[nres:]
+    if all(type(c) is ad.Zero for c in cts):
+        return [None] * nres + [ad.Zero(x.aval) if ad.is_undefined_primal(x) else None for x in t]
+    out = _stiffness_p.bind(*args[:nres], *(ad.instantiate_zeros(c) for c in cts), stress=stress, treedef=treedef,
+                            transpose=not transpose, layers=layers)
+    return [None] * nres + [o if ad.is_undefined_primal(x) else None for o, x in zip(out, t)]
+
+
+_stiffness_p = Primitive("jaxbeam_tangent_stiffness")
+_stiffness_p.multiple_results = True
+_stiffness_p.def_impl(_stiffness_impl)
+_stiffness_p.def_abstract_eval(_stiffness_abstract)
+batching.primitive_batchers[_stiffness_p] = _stiffness_batch
+ad.primitive_jvps[_stiffness_p] = _stiffness_jvp
+ad.primitive_transposes[_stiffness_p] = _stiffness_transpose_rule
+mlir.register_lowering(_stiffness_p, mlir.lower_fun(_stiffness_impl, multiple_results=True))
+
+
+def _apply_stiffness(stress, res, t):
+    """``K t`` for ``t = (δφ, α)`` (:func:`_stiffness`), through the primitive above: reverse mode
+    applies ``Kᵀ`` by :func:`_stiffness_transpose` (one more stiffness product and a cross
+    product, where JAX's transpose of the formula's cross products and slices would cost more
+    than ``K`` itself), forward mode and vmap apply ``K`` again, and a derivative along the
+    residuals (a Newton Jacobian differentiated in the design, second derivatives) is the
+    automatic derivative of the formula."""
+    leaves, treedef = jax.tree.flatten(res)
+    leaves = [jnp.asarray(x) for x in leaves]
+    kp, kt = _stiffness_p.bind(*leaves, *t, stress=stress, treedef=treedef, transpose=False, layers=())
+    return kp, kt
 
 
 def _is_zero(t):
