@@ -38,6 +38,7 @@ nav:
       - Inverse statics: tutorials/inverse_statics.md
       - Multi-start search (64 designs, one call): tutorials/multistart_search.md
       - Catheter navigation through a bifurcation: tutorials/catheter_navigation.md
+      - Coil currents of an eight-coil system: tutorials/design_coil_currents.md
   - Batches on many devices: distributed.md
   - Benchmarks: benchmarks.md
   - API reference: reference/

@@ -23,9 +23,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import concrete
-from .boundary import DistributedForce, DistributedTorque, EndForce, EndMoment
 from .energy import dissipative_forces, gravity_energy, load_forces, magnetic_energy
 from .integrators.base import AbstractIntegrator, StepStats
+from .loads import DistributedForce, DistributedTorque, EndForce, EndMoment
 from .rod import element_strains
 from .scene import RodState, Scene
 

@@ -15,11 +15,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import check_finite, check_nonnegative, check_rotations
-from .boundary import AbstractBoundary, AbstractLoad, Clamped, Free
+from .boundary import AbstractBoundary, Clamped, Free
 from .constraints import Inextensible
 from .contact import Contact, check_penetration
 from .fields import AbstractField
 from .fluid import Fluid
+from .loads import AbstractLoad
 from .rod import Rod
 
 __all__ = ["Scene", "RodState", "KelvinVoigt", "Drag"]
