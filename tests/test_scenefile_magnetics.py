@@ -133,7 +133,8 @@ BAD = [  # (key path to change, new value, text expected in the error)
 ]
 
 
-@pytest.mark.parametrize("path,value,key", BAD, ids=[f"{p}={v!r}"[:60] for p, v, _ in BAD])
+@pytest.mark.parametrize("path,value,key", BAD,  # ids stable across processes (pytest-xdist compares them)
+                         ids=[(f"{p} deleted" if v is DELETE else f"{p}={v!r}")[:60] for p, v, _ in BAD])
 def test_bad_input_refused_by_name(path, value, key):
     with pytest.raises(SceneFileError) as e:
         SceneSpec.from_dict(mutate(base(), path, value))
