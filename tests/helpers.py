@@ -165,3 +165,69 @@ def check_design_derivatives(both, family, seed):
     assert abs(fd) > 1e-8, (seed, fd)
     assert abs(rev - fd) <= 1e-6 * abs(fd), (seed, rev, fd)
     assert abs(float(fwd) - fd) <= 1e-6 * abs(fd), (seed, float(fwd), fd)
+
+
+# ---------------------------------------------------------------------------------------------
+# Statics: the unit rod (EI = ℓ = 1), scenes of every load kind, the three layouts
+# ---------------------------------------------------------------------------------------------
+
+UNIT_RADIUS = 0.01
+
+
+def unit_rod(n, mu=0.0, length=1.0):
+    """Straight rod along +x of ``n`` elements, round section of radius 0.01 and E = 1/I, so that
+    EI = 1 (EA = 4·10⁴: nearly inextensible, but not constrained), ν = 0.3, ρ = 1000."""
+    I = np.pi * UNIT_RADIUS**4 / 4
+    return jb.Rod.straight(length, n, jb.CircularSection(UNIT_RADIUS), jb.Material(E=1.0 / I, nu=0.3, rho=1000.0),
+                           mu=mu)
+
+
+def loads_scene(rod, F=(0, 0, 0), F_follower=(0, 0, 0), M=(0, 0, 0), g=(0, 0, 0), B=(0, 0, 0)):
+    """Clamped–free rod with every kind of load (zeros where unused): gravity, a uniform field, a
+    dead and a follower end force and a dead end moment. One scene structure per rod size, so
+    every solve of it compiles once."""
+    v = lambda x: jnp.asarray(x, rod.dtype)
+    return jb.Scene(rod, gravity=v(g), field=jb.UniformField(v(B)),
+                    loads=(jb.EndForce(v(F)), jb.EndForce(v(F_follower), follower=True), jb.EndMoment(v(M))))
+
+
+def field_scene(rod, B, g=(0, 0, 0)):
+    """Clamped–free rod in a uniform field (conservative: the stability index is the inertia)."""
+    return jb.Scene(rod, gravity=jnp.asarray(g, rod.dtype), field=jb.UniformField(jnp.asarray(B, rod.dtype)))
+
+
+#: the static layouts of :mod:`jaxbeam.statics`: the 3D Cosserat rod, the Kirchhoff (inextensible)
+#: rod of a scene with ``constraint=Inextensible()``, the planar reduced model (``model="planar"``)
+LAYOUTS = ("cosserat", "kirchhoff", "planar")
+
+
+def layout_scene(layout, rod, F=(0, 0, 0), F_follower=(0, 0, 0), B=(0, 0, 0)):
+    """Clamped–free rod in a uniform field with a dead and a follower end force (one structure
+    per layout and rod size); the Kirchhoff layout carries the constraint. Loads in the x–z plane
+    keep the scene planar."""
+    v = lambda x: jnp.asarray(x, rod.dtype)
+    return jb.Scene(rod, field=jb.UniformField(v(B)), loads=(jb.EndForce(v(F)), jb.EndForce(v(F_follower), follower=True)),
+                    constraint=jb.Inextensible() if layout == "kirchhoff" else None)
+
+
+def solve_layout(layout, scene, **kw):
+    """``solve_static`` of ``scene`` (from :func:`layout_scene`) with the layout's model."""
+    return jb.solve_static(scene, **({"model": "planar"} if layout == "planar" else {}), **kw)
+
+
+def convergence_order(e1, e2):
+    """Observed order of two errors at meshes h and h/2."""
+    return float(np.log2(e1 / e2))
+
+
+def central_differences(f, x0, h):
+    """Jacobian of ``f`` (array → array) at the 1-D array ``x0`` by second-order central
+    differences with steps ``h`` (scalar or one per component): shape ``f(x0).shape + (n,)``."""
+    x0 = np.asarray(x0, float)
+    h = np.broadcast_to(np.asarray(h, float), x0.shape)
+    cols = []
+    for k in range(x0.size):
+        e = np.zeros_like(x0)
+        e[k] = h[k]
+        cols.append((np.asarray(f(jnp.asarray(x0 + e))) - np.asarray(f(jnp.asarray(x0 - e)))) / (2 * h[k]))
+    return np.stack(cols, -1)

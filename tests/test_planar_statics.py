@@ -1,11 +1,11 @@
-"""Statics of the planar reduced model (``model="planar"``): 3 unknowns per node, same equilibria,
-derivatives and API as the 3D solve. One scene structure (P2: clamped–free rod, gravity and a
-uniform field, N = 16) serves every test, so the planar and the 3D solve compile once each."""
+"""Statics of the planar reduced model (``model="planar"``): 3 unknowns per node, the same
+equilibria as the 3D solve, and the scenes it refuses. One scene structure (P2: clamped–free rod,
+gravity and a uniform field, N = 16) serves every test, so the planar and the 3D solve compile once
+each. (Buckling, the stable branch and IFT derivatives, checked for every layout:
+``test_statics_layouts.py``.)"""
 
 import dataclasses
 
-import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -56,58 +56,14 @@ def test_planar_equilibrium_equals_3d(load):
     r2 = jb.solve_static(scene, model="planar")
     _assert_same_equilibrium(r2, r3, scene)
     if load == "field":
+        rod = scene.rod  # P2's magnetoelastic number m B ℓ²/EI is 4
+        assert abs(float(rod.mu[0, 0]) * 0.02 * float(rod.length) ** 2 / float(rod.K[0, 1]) - 4.0) < 4e-3
         tangent = r2.state.R[-1, :, 0]
         assert float(tangent[2]) > 0.8  # the tip section has turned by more than 50° towards the field
     # in-plane stability only: positive, and not below the 3D value (which also has the
     # out-of-plane and torsional modes)
     assert float(r2.stability) > 0
     assert float(r2.stability) >= float(r3.stability) - 1e-9
-
-
-def _objective(model):
-    base = _scene()
-
-    def f(p):
-        s, beta = p[0], p[1]
-        sc = eqx.tree_at(lambda x: x.rod.K, base, base.rod.K * s)
-        sc = eqx.tree_at(lambda x: x.field.b, sc, base.field.b * beta)
-        tip = jb.solve_static(sc, model=model, throw=False).tip
-        return tip[0] + 2.0 * tip[2]
-
-    return f
-
-
-@pytest.mark.slow
-def test_planar_gradients_fd_and_3d():
-    # IFT gradient w.r.t. the bending stiffness (a factor on rod.K) and the field strength (a
-    # factor on field.b), against central finite differences and the 3D solve's gradient
-    p0 = jnp.asarray([1.0, 1.0])
-    f2, f3 = _objective("planar"), _objective("3d")
-    g2 = np.asarray(jax.jacfwd(f2)(p0))  # forward mode: IFT tangents, one block solve per direction
-    g3 = np.asarray(jax.jacfwd(f3)(p0))
-    h = 1e-5
-    fd = np.array([(float(f2(p0 + h * e)) - float(f2(p0 - h * e))) / (2 * h) for e in np.eye(2)])
-    assert np.all(np.abs(g2) > 1e-3)
-    np.testing.assert_allclose(g2, fd, rtol=1e-6)
-    np.testing.assert_allclose(g2, g3, rtol=1e-9)
-
-
-def test_planar_buckling_in_antiparallel_field():
-    # magnetisation along +x, field along −x, no gravity: the straight rod is an equilibrium that
-    # loses (in-plane) stability when m B ℓ²/EI = π²/4 (θ'' + (mB/EI) θ = 0, θ(0) = 0, θ'(ℓ) = 0);
-    # P2's field gives m B ℓ²/EI = 4, so the critical load factor is π²/16
-    scene = _scene(gravity=(0.0, 0.0, 0.0), field=(-0.02, 0.0, 0.0))
-    rod = scene.rod
-    mB = float(rod.mu[0, 0]) * 0.02
-    expected = (np.pi**2 / 4) * float(rod.K[0, 1]) / (mB * float(rod.length) ** 2)
-    assert abs(expected - np.pi**2 / 16) < 1e-3
-    straight = jb.solve_static(scene, model="planar", min_step=1e-5)
-    assert bool(straight.converged) and float(straight.stability) < 0
-    np.testing.assert_allclose(float(straight.critical_factor), expected, rtol=3e-3)
-    np.testing.assert_allclose(straight.state.phi, rod.rest_phi, atol=1e-12)
-    bent = jb.solve_static(scene, model="planar", min_step=1e-5, branch="stable")
-    assert bool(bent.converged) and bool(bent.switched) and float(bent.stability) > 0
-    assert abs(float(bent.tip[2])) > 0.2 * float(rod.length)
 
 
 def test_bad_model_and_non_planar_scenes():

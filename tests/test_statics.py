@@ -1,38 +1,24 @@
-"""Statics against known answers: exact circle, Reissner elastica by RK4 shooting (numpy), own
-weight, antiparallel-field buckling, IFT derivatives, sweeps, cantilever frequencies, bad input.
+"""Statics of the 3D Cosserat rod against known answers: exact circle, Reissner elastica by RK4
+shooting (numpy), own weight, sweeps, cantilever frequencies, bad input. (The checks every layout
+passes — buckling, the stable branch, IFT derivatives, arc length — are in
+``test_statics_layouts.py``.)
 
-Every solve uses one of two scene structures per rod size (``loads_scene``: gravity, field, a dead
-and a follower end force and a dead end moment, most of them zero; ``field_scene``: gravity and
-a field), so each rod size compiles the solver once for the whole file: all solver options are
-traced values."""
+Every solve uses one scene structure per rod size (``helpers.loads_scene``: gravity, field, a dead
+and a follower end force and a dead end moment, most of them zero), so each rod size compiles the
+solver once for the whole file: all solver options are traced values."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import convergence_order as order
+from helpers import loads_scene, unit_rod
 
 import jaxbeam as jb
 from jaxbeam.statics import StaticSolveError, natural_modes, solve_static, static_sweep
 
 L = 1.0
-R_SEC = 0.01
-
-
-def make_rod(n, mu=0.0):
-    I = np.pi * R_SEC**4 / 4
-    return jb.Rod.straight(L, n, jb.CircularSection(R_SEC), jb.Material(E=1.0 / I, nu=0.3, rho=1000.0), mu=mu)
-
-
-def loads_scene(rod, F=(0, 0, 0), F_follower=(0, 0, 0), M=(0, 0, 0), g=(0, 0, 0), B=(0, 0, 0)):
-    """Clamped–free rod with every kind of load of the tests (zeros where unused)."""
-    v = lambda x: jnp.asarray(x, rod.dtype)
-    return jb.Scene(rod, gravity=v(g), field=jb.UniformField(v(B)),
-                    loads=(jb.EndForce(v(F)), jb.EndForce(v(F_follower), follower=True), jb.EndMoment(v(M))))
-
-
-def field_scene(rod, B, g=(0, 0, 0)):
-    """Clamped–free rod in a uniform field (conservative: the stability index is the inertia)."""
-    return jb.Scene(rod, gravity=jnp.asarray(g, rod.dtype), field=jb.UniformField(jnp.asarray(B, rod.dtype)))
+make_rod = unit_rod
 
 
 # ------------------------------------------------------------------ independent planar reference
@@ -92,10 +78,6 @@ def ref_continuation(loads, fn, guess=(0.0, 0.0)):
         guess = (m0, thl)
         out.append(tip)
     return np.array(out)
-
-
-def order(e1, e2):
-    return float(np.log2(e1 / e2))
 
 
 # ------------------------------------------------------------------ roll-up
@@ -164,51 +146,7 @@ def test_cantilever_under_own_weight_large_deflection():
     assert err < 1e-3, (err, ref, res.tip)
 
 
-# ------------------------------------------------------------------ antiparallel field
-@pytest.mark.slow
-def test_antiparallel_field_straight_rod_loses_stability_at_pi2_over_4():
-    """A clamped-free rod magnetised along itself in an antiparallel field B: the straight state
-    is an equilibrium for every λ = μB ℓ²/EI and loses stability at λ = π²/4 (the θ'' = −λ sin θ
-    cantilever buckling load). Load control halves its steps where the stability index changes,
-    so the critical load it reports is located to 10·min_step of the load range."""
-    rod = make_rod(16, mu=1.0)
-    EI = float(rod.K[0, 2])
-    mk = lambda lam: field_scene(rod, (-lam * EI / L**2, 0.0, 0.0))
-    lc = np.pi**2 / 4
-    below, above = solve_static(mk(0.95 * lc)), solve_static(mk(1.05 * lc))
-    for s in (below, above):
-        assert np.allclose(np.asarray(s.state.phi[:, 1:]), 0.0, atol=1e-12)  # straight
-    assert float(below.stability) > 0 > float(above.stability), (below.stability, above.stability)
-    assert np.isnan(float(below.critical_factor))
-    # the discrete buckling load (N = 16) lies within 1e-3 of the continuum π²/4
-    lam_c = float(above.critical_factor) * 1.05 * lc
-    assert abs(lam_c - lc) < 3e-3 * lc, lam_c
-
-
 # ------------------------------------------------------------------ derivatives, sweeps, modes
-@pytest.mark.slow
-def test_ift_gradient_matches_central_differences():
-    rod = make_rod(8, mu=1.0)
-    EI = float(rod.K[0, 2])
-
-    def tip(b, ei_scale):
-        r = rod.with_(K=rod.K * ei_scale)
-        sc = loads_scene(r, F_follower=jnp.array([0.0, 0.0, -1.0]), B=jnp.stack([0.0, b, 0.0]))
-        return solve_static(sc, tol=1e-12, stability=False, throw=False).tip
-
-    b0, s0 = 5.0 * EI, 1.0
-    J = jax.jacfwd(tip, argnums=(0, 1))(b0, s0)
-    g = jax.grad(lambda b, s: tip(b, s)[1], argnums=(0, 1))(b0, s0)
-    for k, (x0, h) in enumerate(((b0, 1e-4 * b0), (s0, 1e-5))):
-        args_p = [b0, s0]
-        args_m = [b0, s0]
-        args_p[k] = x0 + h
-        args_m[k] = x0 - h
-        fd = (np.asarray(tip(*args_p)) - np.asarray(tip(*args_m))) / (2 * h)
-        np.testing.assert_allclose(np.asarray(J[k]), fd, rtol=1e-6, atol=1e-9 * np.max(np.abs(fd)))
-        np.testing.assert_allclose(float(g[k]), fd[1], rtol=1e-6)
-
-
 @pytest.mark.slow
 def test_sweep_matches_single_solves():
     rod = make_rod(8)
@@ -222,9 +160,6 @@ def test_sweep_matches_single_solves():
     # batches of scenes: vmap over the load level
     tips = jax.vmap(lambda a: solve_static(sc, load_factor=a, throw=False, stability=False).tip)(lfs)
     np.testing.assert_allclose(np.asarray(tips), np.asarray(sw.tip), atol=1e-9)
-    # and the continuation options change nothing but the path: arc length gives the same point
-    arc = solve_static(sc, load_factor=0.5, continuation="arclength", stability=False)
-    np.testing.assert_allclose(np.asarray(arc.tip), np.asarray(one.tip), atol=1e-9)
     # a warm start at the same load needs no continuation (one or two Newton corrections)
     warm = solve_static(sc, init=one, load_factor=0.5, stability=False)
     np.testing.assert_allclose(np.asarray(warm.tip), np.asarray(one.tip), atol=1e-12)

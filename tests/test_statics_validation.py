@@ -15,32 +15,17 @@ Rod sizes and scene structures are shared so that each compiles once.
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import convergence_order as order
+from helpers import field_scene, loads_scene, rk4, unit_rod
 
 import jaxbeam as jb
-from helpers import rk4
 from jaxbeam.statics import StaticSolveError, arclength_path, solve_static
 
 L = 1.0
-R_SEC = 0.01
 
 
 def make_rod(n, mu=1.0):
-    I = np.pi * R_SEC**4 / 4
-    return jb.Rod.straight(L, n, jb.CircularSection(R_SEC), jb.Material(E=1.0 / I, nu=0.3, rho=1000.0), mu=mu)
-
-
-def field_scene(rod, B, g=(0, 0, 0)):
-    return jb.Scene(rod, gravity=jnp.asarray(g, rod.dtype), field=jb.UniformField(jnp.asarray(B, rod.dtype)))
-
-
-def loads_scene(rod, F=(0, 0, 0), F_follower=(0, 0, 0), M=(0, 0, 0), g=(0, 0, 0), B=(0, 0, 0)):
-    v = lambda x: jnp.asarray(x, rod.dtype)
-    return jb.Scene(rod, gravity=v(g), field=jb.UniformField(v(B)),
-                    loads=(jb.EndForce(v(F)), jb.EndForce(v(F_follower), follower=True), jb.EndMoment(v(M))))
-
-
-def order(e1, e2):
-    return float(np.log2(e1 / e2))
+    return unit_rod(n, mu=mu, length=L)
 
 
 # ------------------------------------------------------------------ magnetic elastica reference
