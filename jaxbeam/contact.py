@@ -195,22 +195,65 @@ def contact_energy(contact, rod, phi, t):
     return jnp.sum(e * (rod.h[:, None] * w[None, :])[None])
 
 
+def _point_distances(contact, phi, t):
+    """Gauss points (N, G, 3), their parameters s (G,) and weights (G,), and per obstacle the
+    distance ``d`` (N, G) and its gradient ``∇d`` (N, G, 3) there: the one evaluation of the
+    obstacles that the normal forces and the friction share."""
+    x, s, w = _points(contact, phi)
+    t = jnp.asarray(t, phi.dtype)
+    vg = lambda o: jax.vmap(jax.vmap(jax.value_and_grad(o.distance), in_axes=(0, None)), in_axes=(0, None))(x, t)
+    return x, s, w, tuple(vg(o) for o in contact.obstacles)
+
+
+def _to_nodes(fa, fb):
+    z = jnp.zeros_like(fa[:1])
+    return jnp.concatenate([fa, z]) + jnp.concatenate([z, fb])
+
+
 def contact_forces(contact, rod, phi, t):
     """Nodal contact forces (N+1, 3): minus the gradient of :func:`contact_energy` in ``φ`` (the
-    torques are zero)."""
-    return -jax.grad(lambda p: contact_energy(contact, rod, p, t))(phi)
+    torques are zero), ``Σ h_j w_g e'(p) ∇d(x_jg)`` shared by the element's nodes as ``1 − s``,
+    ``s``: the chain rule written out, so that a Newton Jacobian differentiates each point's
+    ``∇d`` (forward over reverse mode, per point) instead of the reverse pass of the whole
+    energy."""
+    return _normal_forces(contact, rod, phi, _point_distances(contact, phi, t))
+
+
+def _normal_forces(contact, rod, phi, pts):
+    _, s, w, dg = pts
+    r = contact.element_radius(phi.shape[0] - 1)[:, None]
+    wgt = rod.h[:, None] * w[None, :]
+    F = 0.0
+    for d, g in dg:
+        F = F + (_penalty_force(r - d, contact.stiffness, contact.width) * wgt)[..., None] * g  # (N, G, 3)
+    return _to_nodes(jnp.sum((1 - s)[None, :, None] * F, 1), jnp.sum(s[None, :, None] * F, 1))
 
 
 def friction_forces(contact, rod, phi, R, v, omega, t):
     """Regularised Coulomb friction (see the module docstring) for nodal velocities ``v``
     (N+1, 3) and body angular velocities ``omega`` (N+1, 3) at the configuration ``(φ, R)``:
     nodal spatial forces and body torques (N+1, 3). Zeros when ``contact.friction`` is None."""
-    fr = contact.friction
-    if fr is None:
+    if contact.friction is None:
         return jnp.zeros_like(phi), jnp.zeros_like(phi)
+    return _friction(contact, rod, phi, R, v, omega, t, _point_distances(contact, phi, t))
+
+
+def contact_and_friction_forces(contact, rod, phi, R, v, omega, t):
+    """:func:`contact_forces` and :func:`friction_forces` together, ``(f_n, (f_f, τ_f))``, from one
+    evaluation of the obstacles' distances and normals at the Gauss points (an implicit step's
+    residual needs both at the same configuration)."""
+    pts = _point_distances(contact, phi, t)
+    fn = _normal_forces(contact, rod, phi, pts)
+    if contact.friction is None:
+        return fn, (jnp.zeros_like(phi), jnp.zeros_like(phi))
+    return fn, _friction(contact, rod, phi, R, v, omega, t, pts)
+
+
+def _friction(contact, rod, phi, R, v, omega, t, pts):
+    fr = contact.friction
     dtype = phi.dtype
     t = jnp.asarray(t, dtype)
-    s, wg = _gauss(contact.n_points, dtype)
+    x, s, wg, dg = pts
     r = contact.element_radius(phi.shape[0] - 1)
     ws = mv(R, omega)  # spatial angular velocities
     chord = phi[1:] - phi[:-1]
@@ -219,9 +262,7 @@ def friction_forces(contact, rod, phi, R, v, omega, t):
                       jnp.asarray(fr.stick_velocity, dtype))
     m2 = jnp.maximum(0.5 * (mu_a * mu_a + mu_t * mu_t), jnp.finfo(dtype).tiny ** 0.5)  # μ̄² (> 0 if μ = 0)
 
-    def point(o, pa, pb, va, vb, wa, wb, ej, rj, sg):
-        x = (1 - sg) * pa + sg * pb
-        d, n = jax.value_and_grad(o.distance)(x, t)
+    def point(o, x, d, n, va, vb, wa, wb, ej, rj, sg):
         n = safe_unit(n)  # zero on a lumen's axis (no contact there)
         fn = _penalty_force(rj - d, contact.stiffness, contact.width)
         c = -rj * n  # surface point relative to the centreline
@@ -237,12 +278,12 @@ def friction_forces(contact, rod, phi, R, v, omega, t):
 
     f = jnp.zeros_like(phi)
     tau = jnp.zeros_like(phi)
-    for o in contact.obstacles:
+    wgt = rod.h[:, None] * wg[None, :]
+    for o, (d, n) in zip(contact.obstacles, dg):
         per_el = jax.vmap(  # elements
-            jax.vmap(point, in_axes=(None, None, None, None, None, None, None, None, None, 0)),  # Gauss points
-            in_axes=(None, 0, 0, 0, 0, 0, 0, 0, 0, None))
-        F, T = per_el(o, phi[:-1], phi[1:], v[:-1], v[1:], ws[:-1], ws[1:], e, r, s)  # (N, G, 3)
-        wgt = rod.h[:, None] * wg[None, :]
+            jax.vmap(point, in_axes=(None, 0, 0, 0, None, None, None, None, None, None, 0)),  # Gauss points
+            in_axes=(None, 0, 0, 0, 0, 0, 0, 0, 0, 0, None))
+        F, T = per_el(o, x, d, n, v[:-1], v[1:], ws[:-1], ws[1:], e, r, s)  # (N, G, 3)
         Fa = jnp.sum(((1 - s) * wgt)[..., None] * F, 1)
         Fb = jnp.sum((s * wgt)[..., None] * F, 1)
         Ta = jnp.sum(((1 - s) * wgt)[..., None] * T, 1)

@@ -306,10 +306,12 @@ def magnetic_forces(rod: Rod, field, phi, R, t):
 
 
 @filter_jit
-def applied_forces(scene, phi, R, t):
+def applied_forces(scene, phi, R, t, contact=None):
     """Nodal spatial forces ``f`` (N+1, 3) and body torques ``tau`` (N+1, 3) from the potential
     (minus its gradient with rotations perturbed on the right, in closed form) and the external
-    loads, at time ``t``. Constrained nodes are not masked here."""
+    loads, at time ``t``. Constrained nodes are not masked here. ``contact``: the scene's contact
+    forces at ``(φ, t)`` when the caller has them (computed with the friction from one
+    evaluation of the obstacles, :func:`jaxbeam.contact.contact_and_friction_forces`)."""
     f, tau = elastic_forces(scene.rod, phi, R, stretch=getattr(scene, "constraint", None) is None)
     if scene.gravity is not None:
         f = f + scene.rod.node_mass()[:, None] * jnp.asarray(scene.gravity, phi.dtype)
@@ -317,7 +319,7 @@ def applied_forces(scene, phi, R, t):
         fm, tm = magnetic_forces(scene.rod, scene.field, phi, R, t)
         f, tau = f + fm, tau + tm
     if getattr(scene, "contact", None) is not None:
-        f = f + contact_forces(scene.contact, scene.rod, phi, t)
+        f = f + (contact_forces(scene.contact, scene.rod, phi, t) if contact is None else contact)
     if getattr(scene, "fluid", None) is not None and scene.gravity is not None:
         f = f + buoyancy_forces(scene.fluid, scene.rod, scene.gravity, phi)
     fl, tl = load_forces(scene, phi, R, t)

@@ -62,10 +62,11 @@ def drag_force(scene, v, omega):
     return -c[:, None] * v, -cr[:, None] * omega
 
 
-def rayleigh_forces(scene, phi, R, v, omega, t=0.0):
+def rayleigh_forces(scene, phi, R, v, omega, t=0.0, friction=None):
     """Dissipative forces of the Rayleigh potential (Kelvin–Voigt + drag, contact friction with
     the obstacles at time ``t``, fluid drag) at the state ``(φ, R, v, ω)``, evaluated from the
-    instantaneous velocities."""
+    instantaneous velocities (``friction``: the contact friction's forces and torques when the
+    caller has them, as :func:`state_forces` does)."""
     f = jnp.zeros_like(phi)
     tau = jnp.zeros_like(phi)
     if scene.damping is not None:  # exact strain rates along (v, ω_body), one strain geometry
@@ -79,7 +80,7 @@ def rayleigh_forces(scene, phi, R, v, omega, t=0.0):
     if contact is not None and contact.friction is not None:  # normal force of (φ, R), walls at t
         from ..contact import friction_forces
 
-        ff, tf = friction_forces(contact, scene.rod, phi, R, v, omega, t)
+        ff, tf = friction_forces(contact, scene.rod, phi, R, v, omega, t) if friction is None else friction
         f, tau = f + ff, tau + tf
     if getattr(scene, "fluid", None) is not None:  # drag relative to the flow at t
         from ..fluid import fluid_drag_forces
@@ -88,16 +89,29 @@ def rayleigh_forces(scene, phi, R, v, omega, t=0.0):
     return f, tau
 
 
+def state_forces(scene, phi, R, v, omega, t):
+    """The applied forces (:func:`jaxbeam.energy.applied_forces`) and the Rayleigh forces
+    (:func:`rayleigh_forces`) at the state ``(φ, R, v, ω)``, time ``t``, as ``((f, τ), (f_d, τ_d))``.
+    With contact and friction both evaluate the obstacles' distances and normals at the same Gauss
+    points, so they share one evaluation (and a Newton Jacobian one linearisation of it)."""
+    from ..energy import applied_forces
+
+    contact = getattr(scene, "contact", None)
+    if contact is None or contact.friction is None:
+        return applied_forces(scene, phi, R, t), rayleigh_forces(scene, phi, R, v, omega, t)
+    from ..contact import contact_and_friction_forces
+
+    fn, fr = contact_and_friction_forces(contact, scene.rod, phi, R, v, omega, t)
+    return applied_forces(scene, phi, R, t, contact=fn), rayleigh_forces(scene, phi, R, v, omega, t, friction=fr)
+
+
 def accelerations(scene, phi, R, v, omega, t):
     """Accelerations ``(v̇, ω̇)`` of the semi-discrete equations of motion (zero on constrained
     rows): ``m v̇ = f``, ``J ω̇ + ω × Jω = τ``."""
-    from ..energy import applied_forces
-
     rod = scene.rod
     m = rod.node_mass()[:, None]
     J = rod.node_inertia()
-    f, tau = applied_forces(scene, phi, R, t)
-    fd, td = rayleigh_forces(scene, phi, R, v, omega, t)
+    (f, tau), (fd, td) = state_forces(scene, phi, R, v, omega, t)
     vd = (f + fd) / m
     wd = (tau + td - jnp.cross(omega, J * omega)) / J
     return jnp.concatenate([vd, wd], -1) * free_mask6(scene)

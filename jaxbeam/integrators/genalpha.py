@@ -35,7 +35,6 @@ import jax.numpy as jnp
 
 from .. import constraints as K
 from ..blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
-from ..energy import applied_forces
 from ..newton import (
     AbstractJacobianReuse,
     AbstractLineSearch,
@@ -92,8 +91,7 @@ def _residual(dq, args):
     V_n = jnp.concatenate([st.v, st.omega], -1)
     _, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g, b)
     v1, w1 = V1[:, :3], V1[:, 3:]
-    f, tau = applied_forces(scene, phi1, R1, t1)
-    fd, td = C.rayleigh_forces(scene, phi1, R1, v1, w1, t1)
+    (f, tau), (fd, td) = C.state_forces(scene, phi1, R1, v1, w1, t1)
     m = rod.node_mass()[:, None]
     J = rod.node_inertia()
     rt = m * vd1[:, :3] - f - fd
@@ -121,8 +119,7 @@ def _residual_constrained(x, args):
     V_n = jnp.concatenate([st.v, st.omega], -1)
     _, V1, vd1 = _kinematics(dq, V_n, a_n, vd_n, h, am, af, g_, b)
     v1, w1 = V1[:, :3], V1[:, 3:]
-    f, tau = applied_forces(scene, phi1, R1, t1)
-    fd, td = C.rayleigh_forces(scene, phi1, R1, v1, w1, t1)
+    (f, tau), (fd, td) = C.state_forces(scene, phi1, R1, v1, w1, t1)
     fc, tc = K.constraint_forces(rod, phi1, R1, _lam_scale(rod, h, am, af, b) * lt)
     m = rod.node_mass()[:, None]
     J = rod.node_inertia()
