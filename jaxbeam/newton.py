@@ -102,6 +102,7 @@ __all__ = [
     "as_jacobian_reuse",
     "empty_factors",
     "iterate",
+    "lazy",
     "newton_block",
     "newton_increment",
     "newton_small",
@@ -115,8 +116,21 @@ def iterate(step: Callable[[Any], Any], done: Callable[[Any], jax.Array], state:
     ``lax.while_loop``. Every solver of the package is a ``step``/``done`` pair over its own typed
     state (:class:`NewtonState` for :func:`newton_solve`; the continuation of
     :mod:`jaxbeam.statics` steps a predictor–corrector state with the same policies). Under
-    ``vmap`` the loop runs while some lane is not done."""
+    ``vmap`` the loop runs while some lane is not done; the lanes that are done are carried
+    unchanged, and what a step does only on demand (a refactorisation, a line search) is asked
+    through :func:`lazy`, so they do not ask for it."""
     return jax.lax.while_loop(lambda s: ~done(s), step, state)
+
+
+def lazy(pred: jax.Array, fn: Callable[[], Any], default: Any) -> Any:
+    """``fn()`` where ``pred`` holds, else ``default`` (same structure), as a while loop of at most
+    one pass. Unlike ``lax.cond``, which ``vmap`` turns into a select that runs ``fn`` for every
+    lane at every call, it runs ``fn`` only if some lane needs it (then for all lanes, keeping
+    ``default`` where not): a lagged Jacobian's refactorisation, a line search, a stability
+    analysis stay per lane in what they decide, and cost nothing in a call where no lane wants
+    them. Unbatched it is a ``cond``."""
+    return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn()),
+                              (jnp.asarray(pred), default))[1]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -135,8 +149,7 @@ class AbstractJacobianReuse(eqx.Module):
 
 class FreshJacobian(AbstractJacobianReuse):
     """Assemble and factor the Jacobian at every Newton iteration (quadratic convergence; the
-    default, and the faster choice under ``vmap``, where a lagged refactorisation of any lane is
-    paid by every lane)."""
+    default)."""
 
 
 class LaggedJacobian(AbstractJacobianReuse):
@@ -146,7 +159,9 @@ class LaggedJacobian(AbstractJacobianReuse):
     refactors at the same point). Lagged iterations converge linearly, so they stop on the
     estimated error θ/(1−θ)·|δ| ≤ tol (Hairer & Wanner IV.8); ``iterations`` counts them too, and
     the ``max_iter`` cap counts each as ¼. Same solution to the Newton tolerance, same
-    derivatives, fewer factorisations: 1.4–3× faster single rollouts of ``GeneralizedAlpha``."""
+    derivatives, fewer factorisations: 1.4–3× faster single rollouts of ``GeneralizedAlpha``.
+    Under ``vmap`` the decision stays per lane (:func:`lazy`): a batched iteration refactors
+    only when some lane still iterating needs it, and only those lanes take the new factors."""
 
     theta_max: float = eqx.field(static=True, default=0.2)
 
@@ -566,10 +581,15 @@ def _run(problem, cfg, x0s, args, w, jac0):
         n0 = jnp.max(jnp.abs(r0))
         tol_r = jnp.maximum(term.rtol * n0, term.atol)
 
+    def stop(s: NewtonState) -> jax.Array:
+        return s.done | (s.cost >= 4 * max_iter) | ~s.linear_ok
+
     def step(s: NewtonState) -> NewtonState:
         x = s.x
         if lag:
-            f, ok_f = jax.lax.cond(s.stale, lambda: factor_at(x), lambda: (s.factors, jnp.asarray(True)))
+            # refactor only where stale; under vmap only when some lane still iterating is stale
+            # (a lane that has stopped is carried unchanged by the batched loop: it asks for none)
+            f, ok_f = lazy(s.stale & ~stop(s), lambda: factor_at(x), (s.factors, jnp.asarray(True)))
             fresh = s.stale
         else:
             f, ok_f = factor_at(x)
@@ -599,8 +619,8 @@ def _run(problem, cfg, x0s, args, w, jac0):
             a = jnp.ones((), dtype)
         elif by_res:
             a = ls.search(trial, r, dx, f, w)
-        else:  # a converged correction is taken whole
-            a = jax.lax.cond(quad, lambda: jnp.ones((), dtype), lambda: ls.search(trial, r, dx, f, w))
+        else:  # a converged correction is taken whole (the search runs only if some lane needs it)
+            a = lazy(~quad & ~stop(s), lambda: ls.search(trial, r, dx, f, w), jnp.ones((), dtype))
         if max_step != float("inf"):
             a = trust_region(a, dn, max_step)  # on max|w·δ|
         x_new = problem.update(x, a, dx)
@@ -631,7 +651,7 @@ def _run(problem, cfg, x0s, args, w, jac0):
         f0, stale0 = None, T
     init = NewtonState(x0, r0 if by_res else None, jnp.asarray(0), jnp.asarray(0), inf,
                        term.met(n0, tol_r) if by_res else F, T, jnp.asarray(0), f0, stale0, inf)
-    s = iterate(step, lambda s: s.done | (s.cost >= 4 * max_iter) | ~s.linear_ok, init)
+    s = iterate(step, stop, init)
     if by_res:
         res = jnp.max(jnp.abs(s.residual))
         conv = (res <= tol_r) & jnp.all(jnp.isfinite(s.residual)) & s.linear_ok

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..blocktri import BlockTridiagonal, block_factor, block_substitute, block_tridiagonal_solve
-from ..newton import CorrectionNorm, NaturalMonotonicity, ResidualNorm, iterate, trust_region
+from ..newton import CorrectionNorm, NaturalMonotonicity, ResidualNorm, iterate, lazy, trust_region
 from ..scene import RodState
 from ..xla_options import filter_jit
 from .homotopy import conservative_loads, make_homotopy, residual_tolerance
@@ -371,22 +371,23 @@ def continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmetr
                 failed=c.failed)
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def implicit(static, layout, base, args, J, t):
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2))
+def implicit(static, layout, shared, base, args, J, t):
     """Identity on a converged ``base`` whose tangent w.r.t. the homotopy ``args`` is the IFT solve
     ``dδ = −J⁻¹ ∂r/∂args · dargs`` (``J`` the Jacobian at the solution, held constant). Every traced
     value is an argument (the residual is rebuilt from the non-array ``static`` inside the rule), so
     the rule captures nothing of an enclosing ``jit``; reverse mode transposes the tangent (a JVP of
     the residual and a block solve by ``custom_linear_solve``). Nothing is computed unless the
-    result is differentiated. ``layout``: the unknowns."""
+    result is differentiated. ``layout``: the unknowns; ``shared``: the scene leaves A and B share
+    (:func:`~jaxbeam.statics.homotopy.shared_leaves`)."""
     return base
 
 
 @implicit.defjvp
-def _implicit_jvp(static, layout, primals, tangents):
+def _implicit_jvp(static, layout, shared, primals, tangents):
     base, args, J, t = primals
     dargs = tangents[1]
-    residual, _ = make_homotopy(static, t, layout)
+    residual, _ = make_homotopy(static, t, layout, shared)
     d0 = jnp.zeros(base[0].shape[:-1] + (layout.b,), base[0].dtype)
     _, dr = jax.jvp(lambda a: residual(d0, base, a), (args,), (dargs,))
     dd, _ = block_tridiagonal_solve(J, -dr, rtol=0.0)
@@ -394,15 +395,8 @@ def _implicit_jvp(static, layout, primals, tangents):
     return base, dbase
 
 
-def _lazy(pred, fn, default):
-    """``fn()`` where ``pred`` holds, else ``default``, as a while loop of at most one pass: unlike
-    ``lax.cond``, which ``vmap`` turns into a select that runs ``fn`` for every lane, it runs
-    ``fn`` only if some lane needs it (for all lanes then, keeping ``default`` where not)."""
-    return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn()), (pred, default))[1]
-
-
 @filter_jit
-def solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=COSSERAT, dense=False):
+def solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=COSSERAT, dense=False, shared=None):
     """Continuation from scene A to scene B (a homotopy of their leaves), with the branch switch,
     the stability and the IFT attachment: a :class:`~jaxbeam.statics.results.StaticResult`. One
     compiled continuation loop whatever the options: the three phases (the path; with
@@ -410,8 +404,10 @@ def solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=COSSERAT, dense=
     critical mode; the imperfection removed) are a ``lax.scan``. ``layout``: the unknowns;
     ``dense`` (static): the stability by a dense eigendecomposition. The stability (and with
     ``branch="stable"`` the critical mode) of a phase is computed only where it is used
-    (:func:`_lazy`: under ``vmap`` once per solve, not once per phase and lane)."""
-    residual, scene_of = make_homotopy(static, t, layout)
+    (:func:`~jaxbeam.newton.lazy`: under ``vmap`` once per solve, not once per phase and lane). ``shared``
+    (static): the leaves of ``dA`` and ``dB`` that are one array
+    (:func:`~jaxbeam.statics.homotopy.shared_leaves`), not interpolated."""
+    residual, scene_of = make_homotopy(static, t, layout, shared)
     sg = jax.lax.stop_gradient
     dtype = phi0.dtype
     n1 = phi0.shape[0]
@@ -439,7 +435,7 @@ def solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=COSSERAT, dense=
         o = continuation(residual, start, (pa, pb), lam0, 1.0, tol, opts, zw, symmetric=conservative_loads(sceneB),
                          active=active, arclength=opts.arclength & (i != 2), layout=layout, scaling=scaling)
         want = active & (opts.stability | (opts.switch & (i == 0)))
-        st, v = _lazy(want, lambda: layout.stability(scene_of((pa, pb, o["lam"])), o["J"], dense, o["index"]),
+        st, v = lazy(want, lambda: layout.stability(scene_of((pa, pb, o["lam"])), o["J"], dense, o["index"]),
                       (nan, z6))
         g = jnp.where(i == 0, sg(opts.imperfection * v * w[:, None] * force), g)
         need = jnp.where(i == 0, opts.switch & o["ok"] & (st < 0), need)
@@ -457,7 +453,7 @@ def solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=COSSERAT, dense=
     lf = jnp.where(switched, lam_b[1], (1 - lam_f) * lam_b[0] + lam_f * lam_b[1])
     stab = jnp.where(opts.stability, jnp.where(switched, stabs[2], stabs[0]), nan)
     args = (pA, pB, lam_f)
-    base = implicit(static, layout, sg(out["base"]), args, sg(out["J"]), sg(t))
+    base = implicit(static, layout, shared, sg(out["base"]), args, sg(out["J"]), sg(t))
     scene = scene_of(args)
     phi, R = layout.configuration(base)
     n, m = layout.forces(scene, base)
@@ -483,10 +479,10 @@ def sweep_core(static, A0, lf0, stacked, lfs, phi0, R0, t, opts, layout=COSSERAT
 
 
 @filter_jit
-def path_core(static, dA, dB, phi0, R0, t, opts, lo, hi, K, layout=COSSERAT):
+def path_core(static, dA, dB, phi0, R0, t, opts, lo, hi, K, layout=COSSERAT, shared=None):
     """The arc-length path from scene A (λ = 0) towards scene B (λ = 1), ``K`` recorded points:
-    a :class:`~jaxbeam.statics.results.StaticPath`."""
-    residual, _ = make_homotopy(static, t, layout)
+    a :class:`~jaxbeam.statics.results.StaticPath`. ``shared``: as :func:`solve_core`."""
+    residual, _ = make_homotopy(static, t, layout, shared)
     dtype = phi0.dtype
     z6 = jnp.zeros((phi0.shape[0], layout.b), dtype)
     sceneB = eqx.combine(dB, static)

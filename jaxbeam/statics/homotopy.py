@@ -15,7 +15,7 @@ from ..fields import AbstractField
 from ..scene import RodState, Scene
 from .results import StaticResult
 
-__all__ = ["conservative_loads", "make_homotopy", "residual_tolerance", "scaled_scene", "scales",
+__all__ = ["conservative_loads", "make_homotopy", "residual_tolerance", "scaled_scene", "scales", "shared_leaves",
            "start_configuration", "unwrap_load"]
 
 
@@ -98,15 +98,42 @@ def residual_tolerance(tol, rod):
     return jnp.maximum(jnp.asarray(tol, h.dtype), floor)
 
 
-def make_homotopy(static, t, layout):
+def shared_leaves(dA, dB):
+    """Which floating-point leaves two partitioned scenes share (the same array object, so the same
+    value): a tuple of bools in leaf order, static. A load continuation between one scene at two
+    load factors shares every leaf but the load scales; :func:`make_homotopy` takes such leaves
+    from the end scene instead of interpolating them, so they stay unbatched under ``vmap`` over
+    load factors (interpolated, every rod leaf would carry the batch axis and every product with a
+    stiffness would become a batched small matrix product)."""
+    la, lb = jax.tree.leaves(dA), jax.tree.leaves(dB)
+    if len(la) != len(lb):
+        return None
+    return tuple(a is b for a, b in zip(la, lb))
+
+
+def make_homotopy(static, t, layout, shared=None):
     """``residual(delta, base, args)`` of the homotopy, ``args = (pA, pB, lam)`` with
     ``pX = (scene leaves, imperfection (N+1, b))`` interpolated linearly in ``lam``; and
     ``scene_of(args)``. The imperfection is a generalised force in scaled residual units.
-    ``layout``: the unknowns (:class:`~jaxbeam.statics.layouts.AbstractLayout`)."""
+    ``layout``: the unknowns (:class:`~jaxbeam.statics.layouts.AbstractLayout`). ``shared``
+    (:func:`shared_leaves`, static; None: none): scene leaves equal in A and B, taken from B (their
+    derivative is then carried by B's leaf alone, which is the same array as A's)."""
+
+    def lerp(lam):
+        return lambda a, b: (1 - lam) * a + lam * b
 
     def interp(args):
         pA, pB, lam = args
-        return jax.tree.map(lambda a, b: (1 - lam) * a + lam * b, pA, pB)
+        (sa, ia), (sb, ib) = pA, pB
+        if shared is None:
+            sc = jax.tree.map(lerp(lam), sa, sb)
+        else:
+            la, tdef = jax.tree.flatten(sa)
+            lb = jax.tree.leaves(sb)
+            if len(la) != len(shared) or len(lb) != len(shared):
+                raise ValueError(f"shared: {len(shared)} flags for scenes of {len(la)} and {len(lb)} leaves")
+            sc = jax.tree.unflatten(tdef, [b if sh else lerp(lam)(a, b) for a, b, sh in zip(la, lb, shared)])
+        return sc, lerp(lam)(ia, ib)
 
     def scene_of(args):
         return eqx.combine(interp(args)[0], static)

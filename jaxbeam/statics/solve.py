@@ -20,7 +20,7 @@ from .._checks import concrete
 from ..planar import check_planar, embed_planar, planar_angles
 from ..scene import RodState, Scene
 from .continuation import make_options, path_core, solve_core, sweep_core
-from .homotopy import scaled_scene, start_configuration
+from .homotopy import scaled_scene, shared_leaves, start_configuration
 from .layouts import Kirchhoff, layout_of
 from .results import StaticPath, StaticResult, raise_if_unconverged
 
@@ -176,7 +176,8 @@ def solve_static(scene: Scene, init: RodState | StaticResult | None = None, *,
     opts = make_options(dtype, tol=tol, first_step=first_step, min_step=min_step, max_step=max_step, trust=trust_region,
                  imperfection=imperfection, max_iter=max_iter, max_steps=max_steps, ls_steps=ls_steps,
                  continuation=continuation, branch=branch, stability=on)
-    res = solve_core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, jnp.asarray(t, dtype), opts, layout, dense)
+    res = solve_core(static, dA, dB, jnp.stack([sf, lf]), phi0, R0, jnp.asarray(t, dtype), opts, layout, dense,
+                     shared_leaves(dA, dB))
     if throw:
         raise_if_unconverged(res, "solve_static")
     return res
@@ -277,4 +278,4 @@ def arclength_path(scene: Scene, init: RodState | StaticResult | None = None, *,
                  imperfection=0.0, max_iter=max_iter, max_steps=4 * K if max_steps is None else max_steps,
                  ls_steps=ls_steps, continuation="arclength")
     return path_core(static, dA, dB, phi0, R0, jnp.asarray(t, dtype), opts, jnp.asarray(load_min, dtype),
-                     jnp.asarray(load_max, dtype), K, layout)
+                     jnp.asarray(load_max, dtype), K, layout, shared_leaves(dA, dB))
