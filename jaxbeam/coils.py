@@ -14,6 +14,12 @@
 Every coil is itself an :class:`~jaxbeam.fields.AbstractField` carrying a fixed ``current``;
 :class:`CoilSystem` combines coils with a current schedule (constant, keyframes, or a function of
 time). All arrays (geometry and currents) are differentiable design variables.
+
+The closed forms are our own rather than a JAX field library's: magpylib-jax 3.0 was evaluated
+(its loop and cylinder fields agree with Magpylib to 1e-15 of the largest field, and it runs
+1000 points in about a millisecond here), but its derivatives are NaN where a design loop needs
+them: with respect to a loop's or a cylinder magnet's position at points on their axis, and at
+the loop's centre. Magpylib itself (NumPy) is the reference in the tests.
 """
 
 from __future__ import annotations
