@@ -198,3 +198,13 @@ def test_bad_options_and_failure_raise():
         solve_static(big, max_steps=2, stability=False)
     part = solve_static(big, max_steps=2, stability=False, throw=False)
     assert not bool(part.converged) and 0.0 <= float(part.load_factor) < 1.0
+
+
+def test_sweep_refuses_ends_that_move_along_it():
+    """A held end that changes along a sweep of stacked scenes is refused by name (the sweep
+    holds the ends where the first scene puts them), not silently ignored."""
+    rod = jb.Rod.straight(0.1, 4, jb.CircularSection(1e-3), jb.Material(E=1e6, rho=1e3, nu=0.5))
+    scenes = jax.vmap(lambda z: jb.Scene(rod, left=jb.Clamped(position=jnp.array([0.0, 0.0, z]))))(
+        jnp.array([0.0, 1e-3, 2e-3]))
+    with pytest.raises(ValueError, match=r"scenes\.left\.position changes along the sweep"):
+        jb.static_sweep(scenes)

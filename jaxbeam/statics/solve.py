@@ -183,6 +183,20 @@ def solve_static(scene: Scene, init: RodState | StaticResult | None = None, *,
     return res
 
 
+def _refuse_moving_ends(dyn):
+    """A sweep continues each equilibrium from the last with the ends held where the first scene
+    puts them: a held position or rotation that changes along the sweep is refused by name (it
+    would be ignored)."""
+    for end in ("left", "right"):
+        bc = getattr(dyn, end, None)
+        for part in ("position", "rotation"):
+            x = concrete(getattr(bc, part, None)) if bc is not None else None
+            if x is not None and x.ndim >= 1 and x.shape[0] > 1 and not np.allclose(x, x[:1]):
+                raise ValueError(f"static_sweep: scenes.{end}.{part} changes along the sweep; the sweep holds "
+                                 "the ends where the first scene puts them. Solve each scene with solve_static "
+                                 "(warm-started by init=) or vmap solve_static over the scenes")
+
+
 def static_sweep(scenes: Scene, init: RodState | StaticResult | None = None, *,
                  load_factors: Float[ArrayLike, " K"] | None = None, t=0.0, tol=1e-10, max_iter=15,
                  max_steps=100, first_step=1.0, min_step=1e-4, ls_steps=4, trust_region=1.0,
@@ -216,6 +230,7 @@ def static_sweep(scenes: Scene, init: RodState | StaticResult | None = None, *,
             raise ValueError("scenes must carry a common leading axis K on every floating-point leaf "
                              "(or pass one scene and load_factors=)")
         K = leaves[0].shape[0]
+        _refuse_moving_ends(dyn)
         lfs = jnp.ones((K,), leaves[0].dtype)
         s0 = eqx.combine(jax.tree.map(lambda x: x[0], dyn), static0)
         layout = _model_layout(s0, model)
