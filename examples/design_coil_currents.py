@@ -1,7 +1,7 @@
 """Coil currents that steer a magnetic catheter's tip through targets: statics, then dynamics.
 
-The catheter is the navigation case C1 (its numbers written out below: shaft E = 170 MPa, soft
-tip E = 21 MPa over 34 mm, tube 1.33/0.8 mm, two NdFeB ring magnets of 4 mm, Br = 1.45 T, at the
+The catheter is the navigation case C1 (``cases/navigation/C1_magnetic_catheter.json``: shaft
+E = 170 MPa, soft tip E = 21 MPa over 34 mm, tube 1.33/0.8 mm, two NdFeB ring magnets of 4 mm, Br = 1.45 T, at the
 start and at the end of the tip), built by :func:`jaxbeam.devices.device_from_case` with its ring
 magnets as device magnets. Its last 10 cm of shaft and the tip leave an introducer sheath
 (clamped) so that the tip rests at the centre of an eight-coil system
@@ -48,20 +48,17 @@ on a shared 2-core machine; the whole run took 3 CPU-minutes.
 ``--iters`` sets the static iterations per target; the dynamic refinement takes a third of them.
 """
 
+import json
 import time
+from pathlib import Path
 
 from _common import jax, jb, jnp, np, optax, parse_args, save, summary  # noqa: F401
 
 from jaxbeam import bounds, coils, devices
 
-C1 = {
-    "shaft": {"length_m": 0.10, "youngs_modulus_Pa": 1.7e8, "poisson_ratio": 0.45, "density_kg_m3": 1100.0},
-    "tip": {"length_m": 0.034, "youngs_modulus_Pa": 2.1e7, "poisson_ratio": 0.45, "density_kg_m3": 1100.0},
-    "outer_diameter_m": 0.00133, "inner_diameter_m": 0.0008,
-    "magnets": [{"at_arclength_from_tip_start_m": s, "length_m": 0.004, "outer_diameter_m": 0.00133,
-                 "inner_diameter_m": 0.00086, "remanence_T": 1.45, "density_kg_m3": 7500.0,
-                 "magnetisation_direction": "along the rod axis, towards the tip"} for s in (0.0, 0.03)],
-}
+# the navigation case C1 shipped beside the examples, with 10 cm of its shaft outside the sheath
+_CASE = json.loads((Path(__file__).resolve().parent / "cases" / "navigation" / "C1_magnetic_catheter.json").read_text())
+C1 = dict(_CASE, shaft=dict(_CASE["shaft"], length_m=0.10))
 I_MAX, R_COIL, P_MAX = 20.0, 0.5, 800.0  # A, Ω, W (at most ~sqrt(800/(8·0.5)) = 14 A in all coils)
 TOL = 1e-3  # m: target tolerance scale of the loss
 W_POWER = 1e-2

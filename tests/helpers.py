@@ -1,5 +1,6 @@
 """Shared test helpers: small scenes and configurations."""
 
+import copy
 import zlib
 
 import jax
@@ -231,3 +232,22 @@ def central_differences(f, x0, h):
         e[k] = h[k]
         cols.append((np.asarray(f(jnp.asarray(x0 + e))) - np.asarray(f(jnp.asarray(x0 - e)))) / (2 * h[k]))
     return np.stack(cols, -1)
+
+
+#: a value for :func:`mutate` that deletes the key
+DELETE = object()
+
+
+def mutate(d, path, value):
+    """A deep copy of the nested dict/list ``d`` with the dotted ``path`` set to ``value`` (list
+    items by index; :data:`DELETE` removes the key): the bad-input cases of the scene-file tests."""
+    d = copy.deepcopy(d)
+    *head, last = path.split(".")
+    node = d
+    for k in head:
+        node = node[int(k)] if isinstance(node, list) else node.setdefault(k, {})
+    if value is DELETE:
+        del node[last]
+    else:
+        node[last] = value
+    return d

@@ -1,11 +1,11 @@
 """Scene files: validation (every problem reported with its key), round trips, building."""
 
-import copy
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
+from helpers import DELETE, mutate
 
 from jaxbeam.scenefile import SceneFileError, SceneSpec, dumps_scene, load_scene, loads_scene, save_scene
 
@@ -23,20 +23,6 @@ def base():
     }
 
 
-def mutate(d, path, value):
-    d = copy.deepcopy(d)
-    *head, last = path.split(".")
-    node = d
-    for k in head:
-        node = node[int(k)] if isinstance(node, list) else node.setdefault(k, {})
-    if value is DELETE:
-        del node[last]
-    else:
-        node[last] = value
-    return d
-
-
-DELETE = object()
 FIELD = {"kind": "uniform", "b": [0.0, 0.0, 0.02]}
 LOAD = {"kind": "end_force", "force": [0.0, 0.0, 1e-3]}
 

@@ -2,7 +2,6 @@
 poses in time, ring magnets on the device. Units are required on every dimensional value; bad
 input is refused by key; a file's scene is the scene built in Python, object for object."""
 
-import copy
 import re
 import warnings
 from pathlib import Path
@@ -11,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import DELETE, mutate
 
 import jaxbeam as jb
 from jaxbeam import coils, devices, magnets, poses
@@ -58,20 +58,6 @@ def python_scene():
     return jb.Scene(rod, gravity=jnp.array([0.0, 0.0, -9.81]), field=jb.SumField(cs, mag))
 
 
-def mutate(d, path, value):
-    d = copy.deepcopy(d)
-    *head, last = path.split(".")
-    node = d
-    for k in head:
-        node = node[int(k)] if isinstance(node, list) else node.setdefault(k, {})
-    if value is DELETE:
-        del node[last]
-    else:
-        node[last] = value
-    return d
-
-
-DELETE = object()
 
 
 def test_units_normalised_to_si():
