@@ -1,7 +1,7 @@
 """Shared benchmark helpers: compile once (timed), then the best of several compiled runs, or of
 several programs timed interleaved; a rollout with a dynamic step count per save (one compilation
 for every step size). Programs are compiled as ``jaxbeam.jit`` compiles them (jaxbeam's compiler
-options, :mod:`jaxbeam.xla_options`), the way a user's outermost program should be."""
+options, :mod:`jaxbeam.runtime.xla_options`), the way a user's outermost program should be."""
 
 import argparse
 import os

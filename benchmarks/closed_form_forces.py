@@ -1,5 +1,5 @@
 """Closed-form forces against forces by automatic differentiation of the energy (jaxbeam's
-implementation before ``jaxbeam/strain_map.py``), side by side in one process.
+implementation before ``jaxbeam/geometry/strain_map.py``), side by side in one process.
 
     python benchmarks/closed_form_forces.py [--quick] [--json PATH] [--n 10,40,160]
 
@@ -24,12 +24,13 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-import jaxbeam.energy as E  # noqa: E402
 import jaxbeam.integrators.explicit as X  # noqa: E402
 import jaxbeam.integrators.genalpha as GA  # noqa: E402
-from jaxbeam.lie import exp_so3, log_so3  # noqa: E402
+import jaxbeam.model.dissipation as D  # noqa: E402
+import jaxbeam.model.energy as E  # noqa: E402
+from jaxbeam.geometry.lie import exp_so3, log_so3  # noqa: E402
 
-_closed = dict(applied=E.applied_forces, dissipative=E.dissipative_forces)
+_closed = dict(applied=E.applied_forces, dissipative=D.dissipative_forces)
 
 
 def _perturbed(fn, phi, R):
@@ -58,7 +59,7 @@ def ad_dissipative_forces(scene, phi, R, phi_prev, R_prev, dt):
         if scene.drag is not None:
             w = rod.node_weights()
             D = D + 0.5 * jnp.sum(scene.drag.c * w * jnp.sum((p - phi_prev) ** 2, -1)) / dt
-            if not E._static_zero(scene.drag.c_rot):  # skipped by both implementations
+            if not D._static_zero(scene.drag.c_rot):  # skipped by both implementations
                 dth = jax.vmap(log_so3)(jnp.einsum("nji,njk->nik", R_prev, r))
                 D = D + 0.5 * jnp.sum(scene.drag.c_rot * w * jnp.sum(dth * dth, -1)) / dt
         return D

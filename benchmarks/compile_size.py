@@ -6,7 +6,7 @@ where its XLA compile time goes (issue 28, item 1), without running it.
 For each program: ``jaxpr_eqns`` (equations, loop bodies and custom rules counted in),
 ``stablehlo_lines``, ``trace_s``, ``lower_s``, ``xla_compile_s`` (persistent compilation cache
 off), and ``tangent_traces``: how many times the closed-form tangent stiffness
-(:func:`jaxbeam.strain_map.strain_pullback_tangent`) was traced, in tracing and lowering. Programs: those of
+(:func:`jaxbeam.geometry.strain_map.strain_pullback_tangent`) was traced, in tracing and lowering. Programs: those of
 ``latency.py`` (case P2 at ``--n`` elements: ``explicit``, ``genalpha``, ``static``,
 ``grad_explicit``, ``grad_genalpha``, ``grad_static``) and those of the catheter-navigation
 example (``nav`` forward rollout, ``nav_nocontact`` the same scene without contact and friction,
@@ -72,8 +72,8 @@ def measure(fn, arg, compile_=True):
     import latency
 
     import jaxbeam as jb
-    import jaxbeam.energy as en
-    import jaxbeam.strain_map as sm
+    import jaxbeam.geometry.strain_map as sm
+    import jaxbeam.model.energy as en
 
     count = [0]
     orig = sm.strain_pullback_tangent

@@ -4,15 +4,15 @@ plane, the cost of contact per step, and the step sizes a contact scene allows.
 (a) *Work–precision* (case ``feed_bend``): a polymer guidewire (5 cm, radius 0.5 mm, E = 170 MPa,
 ρ = 1100 kg/m³, Kelvin–Voigt damping of 1 µs, which damps the axial waves of the start without
 cutting the explicit step much) is pushed by a feeder (``Clamped(motion=...)``: 15 cm/s after a smooth
-20 ms start) from a straight capped tube into a 90° bend (:class:`~jaxbeam.obstacles.TorusSection`
+20 ms start) from a straight capped tube into a 90° bend (:class:`~jaxbeam.environment.obstacles.TorusSection`
 of bend radius 2 cm, both of lumen radius 1.5 mm, joined by an
-:class:`~jaxbeam.obstacles.Intersection`), with regularised Coulomb friction μ_a = 0.1 axially,
+:class:`~jaxbeam.environment.obstacles.Intersection`), with regularised Coulomb friction μ_a = 0.1 axially,
 μ_t = 0.2 transversely (stick velocity 2 mm/s); 0.2 s, the tip sliding 70° round the bend. The
 explicit LGVI at fractions of its estimated stable step and generalized-α at growing steps
 against a reference (generalized-α on twice the mesh, ``--quick``: the same mesh, at a small
 step): ``error`` is the largest tip distance from the reference's over 10 save times, over the
 rod length; ``force_error`` the largest feeder-force difference (axial reaction of the clamp,
-:func:`jaxbeam.diagnostics.feeder_reaction`) over the reference's largest force. Records with
+:func:`jaxbeam.model.diagnostics.feeder_reaction`) over the reference's largest force. Records with
 method ``reference`` hold the reference's own error estimated by rerunning it at twice its step
 (Richardson, ``|ref(Δt) − ref(2Δt)|/3``). Each (method, N) is compiled once (the step size and
 count are traced): ``compile_s`` is a first call of one step per save, ``wall_s`` the run.
@@ -36,7 +36,7 @@ warm-up (a tiny system, once). Same process, same machine.
 (c) *Cost*: a rod lying on a floor under gravity (every element in contact, 3 Gauss points each)
 against the same rod in free space, per step of the explicit LGVI and of generalized-α, at
 N = 20, 80, 320 (case ``cost_free`` / ``cost_floor``), and a rod (N = 80) lying in a straight
-:class:`~jaxbeam.obstacles.VesselTree` of 1, 4, 16 collinear segments (``cost_tree``, field
+:class:`~jaxbeam.environment.obstacles.VesselTree` of 1, 4, 16 collinear segments (``cost_tree``, field
 ``primitives``: each Gauss point evaluates every segment). ``wall_s`` is the best time per step
 over a fixed-step rollout (compiled once, ``compile_s`` apart; the free and the contact programs
 timed interleaved), ``ratio`` the contact step over the free-space step; ``error`` is unused (NaN).
@@ -76,9 +76,9 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxbeam as jb  # noqa: E402
-from jaxbeam.contact import Contact, Friction  # noqa: E402
-from jaxbeam.diagnostics import feeder_reaction  # noqa: E402
-from jaxbeam.obstacles import HalfSpace, Intersection, TorusSection, Tube, VesselTree  # noqa: E402
+from jaxbeam.environment.contact import Contact, Friction  # noqa: E402
+from jaxbeam.environment.obstacles import HalfSpace, Intersection, TorusSection, Tube, VesselTree  # noqa: E402
+from jaxbeam.model.diagnostics import feeder_reaction  # noqa: E402
 
 try:  # optional (the ``bench`` extra)
     import elastica as ea

@@ -16,9 +16,9 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _timing import compile_and_time  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-from _timing import compile_and_time  # noqa: E402
 
 
 def tip_at(n, dt, t_end):

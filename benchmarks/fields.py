@@ -32,12 +32,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import compile_and_time  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-from jaxbeam import coils, devices, magnets  # noqa: E402
-from jaxbeam.energy import applied_forces, magnetic_forces  # noqa: E402
+from jaxbeam.environment import coils, magnets  # noqa: E402
+from jaxbeam.model import devices  # noqa: E402
+from jaxbeam.model.energy import applied_forces, magnetic_forces  # noqa: E402
 
 
 def octo_coils(kind="loop"):
-    """The eight coils of :func:`jaxbeam.coils.eight_coil_geometry` (0.12 m from the centre):
+    """The eight coils of :func:`jaxbeam.environment.coils.eight_coil_geometry` (0.12 m from the centre):
     loops of radius 4 cm and 300 turns, or one point dipole each."""
     centres, axes = coils.eight_coil_geometry(0.12)
     if kind == "loop":
@@ -74,7 +75,7 @@ def step_share(quick):
     runs may iterate differently); ``share = 1 − t_uniform/t_coils``."""
     from _timing import time_interleaved
 
-    from jaxbeam.stability import explicit_stability_limit
+    from jaxbeam.integrators.stability import explicit_stability_limit
 
     recs = []
     for n_tip in (10,) if quick else (10, 40):

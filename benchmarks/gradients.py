@@ -40,7 +40,6 @@ import jax.numpy as jnp  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
 
-
 #: The record's mode label (as in the results files) → the strategy it runs.
 CHECKPOINT = {True: jb.checkpointing.RecursiveCheckpoint(), "steps": jb.checkpointing.StepCheckpoint(),
               False: jb.checkpointing.NoCheckpoint()}

@@ -23,9 +23,9 @@ jax.config.update("jax_enable_x64", True)
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from work_precision import _rollout  # noqa: E402  (same compiled rollout as the work-precision runs)
 
 import jaxbeam as jb  # noqa: E402
-from work_precision import _rollout  # noqa: E402  (same compiled rollout as the work-precision runs)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -29,10 +29,10 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
+from _timing import compile_and_time  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-from jaxbeam.planar import PlanarLGVI  # noqa: E402
-from _timing import compile_and_time  # noqa: E402
+from jaxbeam.integrators.planar import PlanarLGVI  # noqa: E402
 
 STATIC_N = (16, 64, 256)
 

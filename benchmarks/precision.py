@@ -47,9 +47,9 @@ def worker(dtype, methods, cfgs):
         jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
     import numpy as np
+    from _timing import compile_and_time
 
     import jaxbeam as jb
-    from _timing import compile_and_time
 
     for case, n, dt, t_end, saves in cfgs:
         scene, c = jb.case_scene(case, n)
@@ -102,10 +102,10 @@ def diagnose(n, dt, t_end, parts):
     import numpy as np
 
     import jaxbeam as jb
-    from jaxbeam.energy import applied_forces
+    from jaxbeam.geometry.lie import cayley, mm, mtm, mtv
     from jaxbeam.integrators.explicit import solve_cayley
-    from jaxbeam.lie import cayley, mm, mtm, mtv
-    from jaxbeam.scene import RodState
+    from jaxbeam.model.energy import applied_forces
+    from jaxbeam.model.scene import RodState
 
     r32 = lambda x: x.astype(jnp.float32).astype(jnp.float64)
     to32 = lambda t: jax.tree.map(lambda a: a.astype(jnp.float32) if isinstance(a, jax.Array) and a.dtype == jnp.float64 else a, t)

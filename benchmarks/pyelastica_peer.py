@@ -49,7 +49,7 @@ try:  # the package is optional (the ``bench`` extra)
 except ImportError:  # pragma: no cover - exercised only without the extra
     ea = None
 
-from jaxbeam.cases import load_case
+from jaxbeam.io.cases import load_case
 
 __all__ = ["available", "MagneticTorque", "build", "run_case", "numba_warmup", "largest_stable_dt"]
 

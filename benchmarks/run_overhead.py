@@ -28,9 +28,9 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxbeam.progress import ProgressBar  # noqa: E402
-from jaxbeam.results import run_to_file  # noqa: E402
-from jaxbeam.scenefile import load_scene  # noqa: E402
+from jaxbeam.io.results import run_to_file  # noqa: E402
+from jaxbeam.io.scenefile import load_scene  # noqa: E402
+from jaxbeam.runtime.progress import ProgressBar  # noqa: E402
 from jaxbeam.simulate import simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

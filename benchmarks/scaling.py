@@ -36,9 +36,9 @@ jax.config.update("jax_enable_x64", True)
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _timing import compile_and_time  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-from _timing import compile_and_time  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 IMPLICIT_DT = 1e-4

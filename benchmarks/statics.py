@@ -64,8 +64,9 @@ import numpy as np  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-import jaxbeam as jb  # noqa: E402
 from _timing import rollout_tips  # noqa: E402
+
+import jaxbeam as jb  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TOL = 1e-6  # relaxation tolerance on the tip, in rod lengths

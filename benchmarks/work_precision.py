@@ -55,8 +55,9 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-import jaxbeam as jb  # noqa: E402
 from _timing import compile_and_time, rollout_tips  # noqa: E402
+
+import jaxbeam as jb  # noqa: E402
 from jaxbeam.integrators.genalpha import GeneralizedAlpha  # noqa: E402
 from jaxbeam.integrators.midpoint import ImplicitMidpoint  # noqa: E402
 
@@ -66,7 +67,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 def make(method, dt, **kw):
     dt = jnp.asarray(dt)
     if method == "genalpha":
-        return GeneralizedAlpha(dt, rho_inf=jnp.asarray(kw.get("rho_inf", 0.8)), jacobian=jb.newton.LaggedJacobian() if kw.get("jacobian") == "lagged" else jb.newton.FreshJacobian())
+        return GeneralizedAlpha(dt, rho_inf=jnp.asarray(kw.get("rho_inf", 0.8)), jacobian=jb.LaggedJacobian() if kw.get("jacobian") == "lagged" else jb.FreshJacobian())
     if method == "midpoint":
         return ImplicitMidpoint(dt)
     if method == "explicit":
@@ -322,7 +323,6 @@ def pyelastica_records(G, cases, refs):
     every record is the one-off numba warm-up (a tiny run before all timed ones)."""
     try:
         import elastica  # noqa: F401
-
         import pyelastica_peer as pe
     except ImportError as e:
         print("PyElastica not installed (pip install 'jaxbeam[bench]' / pip install pyelastica): skipping it.")

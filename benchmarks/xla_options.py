@@ -1,4 +1,4 @@
-"""What jaxbeam's compiler options (:mod:`jaxbeam.xla_options`) buy: the same programs compiled
+"""What jaxbeam's compiler options (:mod:`jaxbeam.runtime.xla_options`) buy: the same programs compiled
 with a plain ``jax.jit`` (XLA's defaults), with the YNNPACK reductions option alone (jaxbeam's
 options before the emitter and copy-insertion ones) and with ``jaxbeam.jit``, timed interleaved in
 one process.
@@ -32,9 +32,9 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
+from gradients import make  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-from gradients import make  # noqa: E402
 
 B0 = jnp.array([[0.0, 0.0, 0.02], [0.01, 0.0, 0.02], [0.0, 0.01, 0.02], [0.0, 0.0, 0.01]])
 

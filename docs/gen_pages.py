@@ -412,7 +412,7 @@ def benchmarks_page(results=RESULTS, image_dir="img/benchmarks"):
         "",
         "How each choice these records support was made — alternatives tried and not kept, same-process",
         "A/B comparisons of earlier implementations — is told in the commit history of the files",
-        "concerned (`git log -- jaxbeam/strain_map.py benchmarks/`), not here.",
+        "concerned (`git log -- jaxbeam/geometry/strain_map.py benchmarks/`), not here.",
         "",
         "## Compile times at a glance",
         "",

@@ -79,7 +79,7 @@ def optimise(loss, params, *, iters, lr, log_every=10, decay=0.1):
         out = loss(p)
         return jnp.sum(out), out
 
-    # jb.jit: jax.jit with jaxbeam's compiler options (see jaxbeam.xla_options): the batched
+    # jb.jit: jax.jit with jaxbeam's compiler options (see jaxbeam.runtime.xla_options): the batched
     # multi-start losses run 2-3x faster on CPU than under a plain jax.jit
     vg = jb.jit(jax.value_and_grad(vg, has_aux=True))
 

@@ -8,7 +8,7 @@ shaft. The rest of the 0.5 m shaft stays in the sheath as a prescribed straight 
 is the rod's clamped, moving base: the feeder, advancing along the sheath axis at 10 mm/s (a
 moving-base formulation, so no element is spent on the part that only slides in the sheath). The
 vessel is case V1 (``V1_vessel_bifurcation.json``: sheath, parent vessel and a symmetric Y
-bifurcation) as one :class:`~jaxbeam.obstacles.VesselTree`; walls rigid, friction 0.04
+bifurcation) as one :class:`~jaxbeam.environment.obstacles.VesselTree`; walls rigid, friction 0.04
 (lubricated device), blood drag and buoyancy, gravity along −z.
 
 The field is uniform, 20 mT (C1 allows 30 mT) in the x–y plane, switched on over the first 0.1 s;
@@ -46,10 +46,10 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
-from jaxbeam.contact import Contact, Friction, contact_gaps  # noqa: E402
-from jaxbeam.diagnostics import feeder_reaction  # noqa: E402
-from jaxbeam.fluid import Fluid  # noqa: E402
-from jaxbeam.obstacles import VesselTree  # noqa: E402
+from jaxbeam.environment.contact import Contact, Friction, contact_gaps  # noqa: E402
+from jaxbeam.environment.fluid import Fluid  # noqa: E402
+from jaxbeam.environment.obstacles import VesselTree  # noqa: E402
+from jaxbeam.model.diagnostics import feeder_reaction  # noqa: E402
 
 CASES = Path(__file__).resolve().parent / "cases" / "navigation"
 SHAFT = 0.006  # m of the stiff shaft modelled beyond the sheath's end

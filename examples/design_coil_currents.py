@@ -2,17 +2,17 @@
 
 The catheter is the navigation case C1 (``cases/navigation/C1_magnetic_catheter.json``: shaft
 E = 170 MPa, soft tip E = 21 MPa over 34 mm, tube 1.33/0.8 mm, two NdFeB ring magnets of 4 mm, Br = 1.45 T, at the
-start and at the end of the tip), built by :func:`jaxbeam.devices.device_from_case` with its ring
+start and at the end of the tip), built by :func:`jaxbeam.model.devices.device_from_case` with its ring
 magnets as device magnets. Its last 10 cm of shaft and the tip leave an introducer sheath
 (clamped) so that the tip rests at the centre of an eight-coil system
-(:func:`jaxbeam.coils.eight_coil_geometry`: OctoMag-like, four coils in the horizontal plane and
+(:func:`jaxbeam.environment.coils.eight_coil_geometry`: OctoMag-like, four coils in the horizontal plane and
 four at 45° elevation, 12 cm from the centre; air-core loops of radius 4 cm and 500 turns, exact
 elliptic-integral fields), under gravity.
 
 **Statics (fast).** For each target in turn the eight currents minimise
 ``|tip − target|²/tol² + w·P/P_max`` (``P = Σ R I²`` the coil power, a secondary objective) with
 Adam, the currents kept inside the per-coil limit (20 A) and the power limit (``P_max``) by
-:meth:`jaxbeam.bounds.CurrentLimits.from_unconstrained`; each loss is a static equilibrium
+:meth:`jaxbeam.environment.bounds.CurrentLimits.from_unconstrained`; each loss is a static equilibrium
 (:func:`jaxbeam.solve_static`) differentiated by the implicit function theorem, warm-started
 from the previous target's currents. The targets are the tips reached under known feasible
 currents (so they are reachable).
@@ -23,7 +23,7 @@ target's static currents, the second gives the rollout room to shape the approac
 the catheter from its equilibrium at zero current, in a viscous fluid (drag 0.01 N·s/m², about
 blood's on this tube), by a generalized-α rollout (dt = 20 ms, 90 steps). The rollout sees the
 coils as an eMNS maker calibrates them: five point dipoles on each coil's axis
-(:class:`jaxbeam.coils.DipoleCoil`), fitted to the exact loop field over the workspace (the
+(:class:`jaxbeam.environment.coils.DipoleCoil`), fitted to the exact loop field over the workspace (the
 largest error is printed, ~1e-4 of the field); the exact elliptic-integral field, evaluated with
 its second derivatives in every Newton iteration and in the adjoint, would take most of the
 step (``benchmarks/fields.py``, ``step_share``) and minutes of compilation. Played as it comes
@@ -54,7 +54,8 @@ from pathlib import Path
 
 from _common import jax, jb, jnp, np, optax, parse_args, save, summary  # noqa: F401
 
-from jaxbeam import bounds, coils, devices
+from jaxbeam.environment import bounds, coils
+from jaxbeam.model import devices
 
 # the navigation case C1 shipped beside the examples, with 10 cm of its shaft outside the sheath
 _CASE = json.loads((Path(__file__).resolve().parent / "cases" / "navigation" / "C1_magnetic_catheter.json").read_text())
@@ -81,7 +82,7 @@ def calibrated_model(system, centres, axes, radius=0.04, n_points=600):
     """The coils as an eMNS maker models them: each coil five point dipoles on its axis (at the
     centre, ±15 and ±30 mm) with moments per ampere fitted by least squares to the exact loop field
     at ``n_points`` random points of the workspace ball (``radius`` about the origin). Returns the
-    :class:`~jaxbeam.coils.CoilSystem` of :class:`~jaxbeam.coils.DipoleCoil` and the largest error
+    :class:`~jaxbeam.environment.coils.CoilSystem` of :class:`~jaxbeam.environment.coils.DipoleCoil` and the largest error
     over the points relative to each coil's largest field there."""
     rng = np.random.default_rng(0)
     P = rng.normal(size=(n_points, 3))
@@ -271,7 +272,7 @@ def main():
               + f" mm; max power {dyn[name]['max_power_W']:.0f} W")
 
     if a.scene:
-        from jaxbeam.scenefile import SceneSpec, save_scene
+        from jaxbeam.io.scenefile import SceneSpec, save_scene
 
         times, values = keyframes(jnp.asarray(dyn["refined schedule"]["currents_A"]))
         print("wrote", save_scene(SceneSpec.from_dict(scene_spec(times, values)), a.scene))

@@ -13,7 +13,22 @@ reference point.
 
 import time
 
-from _common import DT, figure, jb, jnp, np, optimise, p3, parse_args, plot_loss, rel_err, rollout, save, save_times, summary
+from _common import (
+    DT,
+    figure,
+    jb,
+    jnp,
+    np,
+    optimise,
+    p3,
+    parse_args,
+    plot_loss,
+    rel_err,
+    rollout,
+    save,
+    save_times,
+    summary,
+)
 
 T1 = 0.3
 CTRL = jnp.linspace(0.0, T1, 4)

@@ -14,7 +14,22 @@ window (in units of the rod length ℓ).
 
 import time
 
-from _common import DT, figure, jb, jnp, np, optimise, p3, parse_args, plot_loss, rel_err, rollout, save, save_times, summary
+from _common import (
+    DT,
+    figure,
+    jb,
+    jnp,
+    np,
+    optimise,
+    p3,
+    parse_args,
+    plot_loss,
+    rel_err,
+    rollout,
+    save,
+    save_times,
+    summary,
+)
 
 B_MAX = 0.03  # T, per component
 T1 = 0.25

@@ -14,7 +14,22 @@ Adam on the squared tip error (in units of ℓ).
 
 import time
 
-from _common import figure, jax, jb, jnp, np, optimise, p3, parse_args, plot_loss, ramp_field, rel_err, rollout, save, summary
+from _common import (
+    figure,
+    jax,
+    jb,
+    jnp,
+    np,
+    optimise,
+    p3,
+    parse_args,
+    plot_loss,
+    ramp_field,
+    rel_err,
+    rollout,
+    save,
+    summary,
+)
 
 T1, T_RAMP = 0.3, 0.15
 B_LOAD = jnp.array([0.0, 0.02, 0.0])

@@ -51,7 +51,7 @@ def _parse_set(items):
 
 
 def _spec(args):
-    from .scenefile import load_scene
+    from .io.scenefile import load_scene
 
     spec = load_scene(_existing(args.scene, "scene file"))
     sets = _parse_set(getattr(args, "set", None))
@@ -107,7 +107,7 @@ def _paragraph(msg):
 
 def _explain(e, args):
     """(message, exit status) for an exception ending a command."""
-    from .scenefile import SceneFileError
+    from .io.scenefile import SceneFileError
 
     cmd = f"jaxbeam {args.cmd}"
     if isinstance(e, CliError):
@@ -146,8 +146,8 @@ def _nice(x):
 
 # ----------------------------------------------------------------------------- commands
 def cmd_run(args):
-    from .progress import ProgressBar
-    from .results import run_to_file
+    from .io.results import run_to_file
+    from .runtime.progress import ProgressBar
 
     spec = _spec(args)
     out = Path(args.output)
@@ -166,7 +166,7 @@ def cmd_run(args):
 
 
 def _pictures(results, folder, args):
-    from .plot import plot_results
+    from .io.plot import plot_results
 
     return plot_results(results, folder, gif=not getattr(args, "no_gif", False), vtk=getattr(args, "vtk", False),
                         frames=getattr(args, "frames", 40))
@@ -183,7 +183,7 @@ def _reactions(scene, state, t=0.0):
     (the supports balance it at equilibrium)."""
     import numpy as np
 
-    from .energy import applied_forces
+    from .model.energy import applied_forces
 
     f, tau = applied_forces(scene, state.phi, state.R, t)
     f, tau, R = np.asarray(f), np.asarray(tau), np.asarray(state.R)
@@ -239,7 +239,7 @@ def cmd_static(args):
           "dimensionless, per unit length; negative = unstable)"
           + ("" if crit != crit else f"; the stability index changed at load factor {crit:.4g} (bifurcation or limit point)"))
     if args.output or args.plot:
-        from .results import static_results, write_results
+        from .io.results import static_results, write_results
 
         r = static_results(spec, res, scene)
         if args.output:
@@ -259,7 +259,7 @@ def _writable(path):
 
 
 def cmd_plot(args):
-    from .results import load_results
+    from .io.results import load_results
 
     path = _existing(args.results, "results file")
     try:
@@ -277,7 +277,7 @@ def scene_info(spec) -> dict:
     """Numbers shown by ``jaxbeam info`` (stiffnesses, frequencies, magneto-elastic number, steps)."""
     import numpy as np
 
-    from .stability import explicit_stability_limit
+    from .integrators.stability import explicit_stability_limit
 
     scene, rs = spec.build_scene(), spec.run_settings()
     rod = scene.rod
@@ -308,7 +308,7 @@ def scene_info(spec) -> dict:
     if (T1 is None or T1 / est.dt_max <= 2e4) and not (damping_cut and T1 is not None):
         out["suggest"] = ("explicit_lgvi", _nice(0.5 * est.dt_max))
     else:
-        from .scenefile import integrator_class
+        from .io.scenefile import integrator_class
 
         kind = next((k for k in ("generalized_alpha", "implicit_midpoint") if integrator_class(k) is not None), "generalized_alpha")
         out["suggest"] = (kind, _nice(T1 / 100))
@@ -337,7 +337,7 @@ def cmd_info(args):
           + "). "
           "Generalized-α (integrator.kind = \"generalized_alpha\") is unconditionally stable and damps those "
           "modes itself: its step is set by the motion you want to resolve.")
-    from .scenefile import integrator_class
+    from .io.scenefile import integrator_class
 
     avail = "" if integrator_class(i["integrator"]) is not None else "  [not available in this installation]"
     p(f"  scene integrator: {i['integrator']}{avail} dt = {i['dt']:.3g} s → {int(round(i['t_end'] / i['dt']))} steps to t_end = {i['t_end']:.4g} s"
@@ -349,15 +349,15 @@ def cmd_info(args):
 def cmd_bench(args):
     import jax
 
-    from .boundary import Clamped, Free
+    from .environment.boundary import Clamped, Free
     from .integrators import ExplicitLGVI
-    from .rod import CircularSection, Material, Rod
-    from .scene import Scene
+    from .model.rod import CircularSection, Material, Rod
+    from .model.scene import Scene
     from .simulate import simulate
 
     rod = Rod.straight(0.05, args.n_elements, CircularSection(1e-3), Material(E=5e6, nu=0.5, rho=2000.0))
     scene = Scene(rod, Clamped(), Free(), gravity=jax.numpy.asarray([0.0, 0.0, -9.81]))
-    from .stability import explicit_stability_limit
+    from .integrators.stability import explicit_stability_limit
 
     dt = _nice(0.5 * explicit_stability_limit(scene).dt_max)
     integ = ExplicitLGVI(dt, check_stability=False)

@@ -33,7 +33,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from .xla_options import filter_jit
+from .runtime.xla_options import filter_jit
 
 __all__ = [
     "ShardedMap",
@@ -302,7 +302,7 @@ def batch_simulate(scenes, integrator, states0=None, *, devices=None, pad: bool 
                for name in ("failed_step", "unconverged_step", "coarse_step")]
         bad = [(n, i) for n, i in bad if i.size]
         if bad:
-            from .simulate import SimulationError
+            from .integrators.outcome import SimulationError
 
             what = "; ".join(f"{n} ≥ 0 for samples {i[:10].tolist()}{' …' if i.size > 10 else ''}" for n, i in bad)
             raise SimulationError(

@@ -39,13 +39,13 @@ from .checkpointing import (
     as_checkpoint,
     default_block_length,
 )
+from .geometry.lie import exp_so3, log_so3, mm, mtm
 from .integrators.base import AbstractIntegrator, StepStats
-from .lie import exp_so3, log_so3, mm, mtm
-from .newton import NEWTON_SOLUTION
-from .outcome import RESULTS, failure_message, first_failure
-from .precision import warn_roundoff
-from .scene import RodState, Scene
-from .xla_options import filter_jit, jit
+from .integrators.outcome import RESULTS, SimulationError, Solution, failure_message, first_failure
+from .model.scene import RodState, Scene
+from .runtime.precision import warn_roundoff
+from .runtime.xla_options import filter_jit, jit
+from .solvers.newton import NEWTON_SOLUTION
 
 __all__ = ["SimulationError", "Solution", "save_steps", "simulate"]
 
@@ -61,48 +61,6 @@ _STEP_COST = {"explicit": (5e-6, 1e-6), "implicit": (2e-4, 4e-5)}
 OFF_GRID = ("error", "nearest", "interpolate")
 #: Default ``checkpoint`` of :func:`simulate`: √-blocks.
 DEFAULT_CHECKPOINT = RecursiveCheckpoint()
-
-
-class SimulationError(RuntimeError):
-    """A rollout produced a non-finite state or a solve did not converge."""
-
-
-class Solution(eqx.Module):
-    """Result of :func:`simulate`.
-
-    ``ts`` (S,), ``states`` (a :class:`RodState` with a leading save axis S), per-save solver
-    statistics over the steps since the previous save (``iterations``: max Newton iterations,
-    ``residual``: max relative residual, ``converged``: all steps converged), ``failed_step``
-    (first step whose state is not finite, −1 if none), ``unconverged_step`` (first step whose
-    solve did not converge, −1 if none) and ``coarse_step`` (first step where the relative rotation
-    of two neighbouring sections exceeded 0.9·π: the mesh is too coarse for the curvature), and
-    ``result``, the :class:`~jaxbeam.RESULTS` item of the earliest of these failures
-    (``RESULTS.successful`` if none; ``RESULTS[sol.result]`` is its message with the remedy;
-    ``None`` only in a Solution built outside :func:`simulate`).
-
-    ``ts`` are the times of the returned states: the requested save times, or the steps they were
-    moved to with ``off_grid="nearest"``. ``stability_check`` says what became of the integrator's
-    step-size stability check: ``"passed (…)"`` with the estimate, ``"skipped: …"`` when the scene
-    is traced (under ``jit``/``grad``/``vmap``, where it cannot run), ``"disabled (…)"``, or
-    ``"none (…)"`` for integrators without one."""
-
-    ts: jax.Array
-    states: RodState
-    iterations: jax.Array
-    residual: jax.Array
-    converged: jax.Array
-    failed_step: jax.Array
-    unconverged_step: jax.Array
-    coarse_step: jax.Array
-    dt: float = eqx.field(static=True)
-    t0: float = eqx.field(static=True)
-    stability_check: str = eqx.field(static=True, default="")
-    result: RESULTS | None = None
-
-    @property
-    def tip(self):
-        """Tip (x = ℓ) positions at the save times, (S, 3)."""
-        return self.states.phi[..., -1, :]
 
 
 def _grid_tol(dt, ts, eps=1e-12):
@@ -416,9 +374,9 @@ def rollout_saves(scene, integrator, state0, aux0, t0, steps, n_saves):
     ``state0`` with the integrator's carried state ``aux0``. One compilation serves any chunk
     length up to S, and chaining chunks with the returned aux reproduces one uninterrupted
     rollout, whatever the chunk lengths. Returns ``(states, stats, failed, unconverged, coarse,
-    aux, last state, energies)``; the energies (:func:`jaxbeam.diagnostics.energies`) of the saved
+    aux, last state, energies)``; the energies (:func:`jaxbeam.model.diagnostics.energies`) of the saved
     states are computed in the same program."""
-    from .diagnostics import energies
+    from .model.diagnostics import energies
 
     c0, one_step = _stepper(scene, integrator, state0, t0, aux0)
     dtype = state0.phi.dtype

@@ -11,7 +11,7 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
 if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
-    # as jaxbeam compiles its own programs (jaxbeam.xla_options): the classic LLVM emitters compile
+    # as jaxbeam compiles its own programs (jaxbeam.runtime.xla_options): the classic LLVM emitters compile
     # the suite's programs faster
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
 

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxbeam as jb
-from jaxbeam import lie
+from jaxbeam.geometry import lie
 
 
 def soft_rod(n=10, length=0.05, radius=1e-3, E=5e6, nu=0.5, rho=2000.0, mu=0.0, dtype=None):

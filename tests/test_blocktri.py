@@ -1,4 +1,4 @@
-"""Tests for jaxbeam.blocktri (block-tridiagonal storage, solve, assembly)."""
+"""Tests for jaxbeam.solvers.blocktri (block-tridiagonal storage, solve, assembly)."""
 
 import functools
 
@@ -10,7 +10,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from jaxbeam.blocktri import (  # noqa: E402
+from jaxbeam.solvers.blocktri import (  # noqa: E402
     BlockTridiagonal,
     assemble_block_tridiagonal,
     block_tridiagonal_solve,

@@ -12,8 +12,8 @@ import pytest
 
 from jaxbeam import simulate
 from jaxbeam.cli import main
-from jaxbeam.results import load_results, run_to_file
-from jaxbeam.scenefile import load_scene, save_scene
+from jaxbeam.io.results import load_results, run_to_file
+from jaxbeam.io.scenefile import load_scene, save_scene
 
 EX = Path(__file__).resolve().parents[1] / "examples" / "scenes"
 TINY = {"rod.n_elements": 5, "output.t_end": 0.003, "output.save_interval": 1e-4, "output.chunk_saves": 5}

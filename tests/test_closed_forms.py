@@ -9,25 +9,24 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from helpers import DESIGN_P0, design_scene
-from jaxbeam.energy import (
+
+from jaxbeam import CircularSection, Material, Rod
+from jaxbeam.geometry.lie import exp_so3, log_so3
+from jaxbeam.geometry.strain_map import strain_geometry, strain_pullback, strain_pullback_tangent, strain_pushforward
+from jaxbeam.integrators.explicit import _cayley_jacobian, _cayley_residual
+from jaxbeam.model.dissipation import dissipative_forces, kv_force
+from jaxbeam.model.energy import (
     _bending_stress,
     _elastic_stress,
     applied_forces,
-    dissipative_forces,
     elastic_energy,
     elastic_forces,
     load_forces,
     potential_energy,
     pullback_forces,
 )
-from jaxbeam.integrators._common import kv_force
-from jaxbeam.integrators.explicit import _cayley_jacobian, _cayley_residual
-from jaxbeam.lie import exp_so3, log_so3
-from jaxbeam.rod import element_strains
-from jaxbeam import CircularSection, Material, Rod
-from jaxbeam.strain_map import strain_geometry, strain_pullback, strain_pullback_tangent, strain_pushforward
+from jaxbeam.model.rod import element_strains
 
 _vexp = jax.vmap(exp_so3)
 

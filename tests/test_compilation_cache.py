@@ -19,8 +19,8 @@ CHILD = textwrap.dedent("""
     hits = []
     monitoring.register_event_listener(lambda name, **kw: hits.append(name))
     import jaxbeam as jb
-    import jaxbeam.xla_options  # switches the cache on (or not), as any jaxbeam program does
-    from jaxbeam import compilation_cache as cc
+    import jaxbeam.runtime.xla_options  # switches the cache on (or not), as any jaxbeam program does
+    from jaxbeam.runtime import compilation_cache as cc
     scene, _ = jb.case_scene("P1", 4)
     sol = jb.simulate(scene, jb.ExplicitLGVI(dt=1e-5), t1=1e-4)
     jax.block_until_ready(sol.tip)
@@ -55,8 +55,7 @@ def test_opt_out_and_user_choice(tmp_path):
 
 
 def test_default_folder_and_disable(tmp_path, monkeypatch):
-    from jaxbeam import compilation_cache as cc
-
+    from jaxbeam.runtime import compilation_cache as cc
     monkeypatch.delenv("JAXBEAM_CACHE_DIR", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     assert cc.default_cache_dir() == tmp_path / "jaxbeam" / "xla"

@@ -6,10 +6,21 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam.contact import Contact, Friction, contact_forces
-from jaxbeam.diagnostics import feeder_reaction
-from jaxbeam.obstacles import (Capsule, Complement, Cylinder, HalfSpace, Intersection, Moving, Sphere, TorusSection,
-                               Tube, Union, VesselTree)
+from jaxbeam.environment.contact import Contact, Friction, contact_forces
+from jaxbeam.environment.obstacles import (
+    Capsule,
+    Complement,
+    Cylinder,
+    HalfSpace,
+    Intersection,
+    Moving,
+    Sphere,
+    TorusSection,
+    Tube,
+    Union,
+    VesselTree,
+)
+from jaxbeam.model.diagnostics import feeder_reaction
 
 R_ROD = 1e-3
 
@@ -165,7 +176,7 @@ def test_friction_force_and_spin_torque_on_a_floor():
     sliding axially gives −μ_a q L, spinning about its axis at ω (surface speed ωr ≫ v_s) gives
     the transverse force μ_t q L and the torque −μ_t q r L about the axis (it opposes the spin),
     and the friction power is negative for any velocities (a dissipative force)."""
-    from jaxbeam.contact import friction_forces
+    from jaxbeam.environment.contact import friction_forces
 
     n, L, mua, mut = 6, 0.05, 0.05, 0.3
     rod = rod_of(n, L)
@@ -189,7 +200,7 @@ def test_friction_derivatives_finite_on_a_lumen_axis():
     """A rod on a tube's axis (where the distance has no gradient): the friction forces and their
     derivatives along the configuration and the velocities, which a Newton Jacobian takes, are
     finite."""
-    from jaxbeam.contact import friction_forces
+    from jaxbeam.environment.contact import friction_forces
 
     rod = rod_of(4)
     c = Contact((Tube((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 3e-3),), R_ROD, 1e4, 1e-5, friction=Friction(0.1, 0.1))
@@ -371,7 +382,7 @@ def test_terminal_velocity_broadside_and_end_on():
     terminal velocity where weight less buoyancy, (ρ − ρ_f) A g per length, balances the drag:
     broadside w/c_n, end-on w/c_t, with the slender-body coefficients (ratio c_n/c_t = 1.547
     here); velocities from displacements after more than 10 relaxation times ρA/c."""
-    from jaxbeam.fluid import Fluid, slender_body_coefficients
+    from jaxbeam.environment.fluid import Fluid, slender_body_coefficients
 
     rho_f, mu_f, T, dt = 1260.0, 1.0, 0.04, 2e-5
     g = jnp.array([0.0, 0.0, -9.81])
@@ -431,8 +442,8 @@ t_end = 0.01
 def test_scene_file_contact_and_fluid():
     """Obstacles, friction and fluid from a scene file (blood defaults filled in), the file
     written back and read again unchanged, and unknown keys and bad values refused by name."""
-    from jaxbeam.fluid import Fluid
-    from jaxbeam.scenefile import SceneFileError, dumps_scene, loads_scene
+    from jaxbeam.environment.fluid import Fluid
+    from jaxbeam.io.scenefile import SceneFileError, dumps_scene, loads_scene
 
     spec = loads_scene(SCENE_TOML)
     scene, _, _ = spec.build()

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam.contact import Contact, Friction, contact_energy, friction_forces
-from jaxbeam.diagnostics import feeder_reaction
-from jaxbeam.lie import exp_so3
-from jaxbeam.obstacles import Cylinder, Intersection, TorusSection, Tube
+from jaxbeam.environment.contact import Contact, Friction, contact_energy, friction_forces
+from jaxbeam.environment.obstacles import Cylinder, Intersection, TorusSection, Tube
+from jaxbeam.geometry.lie import exp_so3
+from jaxbeam.model.diagnostics import feeder_reaction
 
 
 def _stack(scenes):

@@ -4,10 +4,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import soft_rod
 
 import jaxbeam as jb
-from jaxbeam import lie
-from helpers import soft_rod
+from jaxbeam.geometry import lie
 
 
 def p1(n, dtype=None):

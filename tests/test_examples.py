@@ -1,6 +1,6 @@
 """The manual's runnable material runs: every script in ``examples/`` at a small size (through the
 command-line flags each already has), the README's example as ``examples/quickstart.py``
-verbatim, and the scene-file reference against the schema that ``jaxbeam.scenefile`` checks."""
+verbatim, and the scene-file reference against the schema that ``jaxbeam.io.scenefile`` checks."""
 
 import os
 import re
@@ -54,7 +54,7 @@ def test_scene_file_page_example_builds():
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from jaxbeam.scenefile import loads_scene
+    from jaxbeam.io.scenefile import loads_scene
 
     page = (ROOT / "docs" / "scene_files.md").read_text(encoding="utf-8")
     toml = re.search(r"```toml\n(.*?)```", page, re.S).group(1)
@@ -66,8 +66,7 @@ def test_scene_file_page_example_builds():
 
 def test_scene_file_page_names_every_key():
     """Every kind and table key that the schema accepts is named on the reference page."""
-    from jaxbeam import scenefile as sf
-
+    from jaxbeam.io import scenefile as sf
     page = (ROOT / "docs" / "scene_files.md").read_text(encoding="utf-8")
     names = set(sf._TOP) | set(sf.INTEGRATORS) | set(sf._MODELS) | set(sf._REST) | set(sf._SECTIONS)
     names |= set(sf._FIELDS) | set(sf._LOADS) | set(sf._BCS)

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam import precision
-from jaxbeam.precision import RoundoffWarning, roundoff_estimate, warn_roundoff
 from jaxbeam.integrators.explicit import Compensation
+from jaxbeam.runtime import precision
+from jaxbeam.runtime.precision import RoundoffWarning, roundoff_estimate, warn_roundoff
 from jaxbeam.simulate import rollout_saves
 
 

@@ -43,7 +43,7 @@ INTEG = jb.ExplicitLGVI(dt=DT, check_stability=False)
 #: integrator, the checkpoint mode its gradient uses, and the prefix of the random directions' seeds
 INTEGRATORS = {
     "explicit": (lambda: INTEG, jb.checkpointing.NoCheckpoint, ""),
-    "genalpha": (lambda: jb.GeneralizedAlpha(DT, rho_inf=0.8, jacobian=jb.newton.LaggedJacobian()),
+    "genalpha": (lambda: jb.GeneralizedAlpha(DT, rho_inf=0.8, jacobian=jb.LaggedJacobian()),
                  jb.checkpointing.RecursiveCheckpoint, "genalpha"),
     "midpoint": (lambda: jb.ImplicitMidpoint(DT, rtol=1e-13, atol=1e-15), jb.checkpointing.StepCheckpoint,
                  "midpoint"),

@@ -6,11 +6,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import soft_rod
 
 import jaxbeam as jb
 from jaxbeam.integrators.genalpha import GeneralizedAlpha, genalpha_parameters
 from jaxbeam.integrators.midpoint import ImplicitMidpoint
-from helpers import soft_rod
 
 
 @eqx.filter_jit
@@ -167,7 +167,7 @@ def test_genalpha_large_steps_on_stiff_guidewire():
     # LaggedJacobian() (block-LU factors kept across iterations and steps, refactored on slow
     # contraction) gives the same trajectory to the Newton tolerance, here where the Jacobian
     # changes most from step to step (stiff wire, large step)
-    lag = jb.simulate(scene, GeneralizedAlpha(dt, rho_inf=0.8, jacobian=jb.newton.LaggedJacobian()), t1=T,
+    lag = jb.simulate(scene, GeneralizedAlpha(dt, rho_inf=0.8, jacobian=jb.LaggedJacobian()), t1=T,
                       save_every=1)
     gap = float(jnp.max(jnp.abs(lag.tip - sol.tip))) / 0.2
     print("lagged vs fresh Jacobian, max tip gap / ℓ:", gap)

@@ -93,3 +93,78 @@ def test_no_private_imports(allowed):
                 continue
             bad += [f"{m} imports {target}.{n}" for n in names if n.startswith("_") and not n.startswith("__")]
     assert not bad, "\n".join(bad)
+
+
+#: the package's layers, lowest first: a module imports only from its own layer package or lower
+#: layers (the folder list reads as the architecture). A layer is a package or a top-level module.
+LAYERS = (
+    ("jaxbeam._checks", "jaxbeam._aliases", "jaxbeam.runtime"),
+    ("jaxbeam.geometry", "jaxbeam.solvers"),
+    ("jaxbeam.environment",),
+    ("jaxbeam.model",),
+    ("jaxbeam.integrators", "jaxbeam.checkpointing"),
+    ("jaxbeam.simulate", "jaxbeam.statics"),
+    ("jaxbeam.sharding",),
+    ("jaxbeam.io",),
+    ("jaxbeam.cli",),
+)
+
+
+def _layer(module):
+    for rank, units in enumerate(LAYERS):
+        for unit in units:
+            if module == unit or module.startswith(unit + "."):
+                return rank, unit
+    raise AssertionError(f"{module} is in no layer of LAYERS")
+
+
+def test_layers_import_only_downwards():
+    mods, graph = _graph()
+    bad = []
+    for m, targets in graph.items():
+        if m == "jaxbeam":
+            continue
+        rank, unit = _layer(m)
+        for t in sorted(targets):
+            rt, ut = _layer(t)
+            if rt > rank or (rt == rank and ut != unit):
+                bad.append(f"{m} (layer {rank}) imports {t} (layer {rt})")
+    assert not bad, "\n".join(bad)
+    assert {_layer(m)[1] for m in mods if m != "jaxbeam"} == {u for units in LAYERS for u in units}
+
+
+def test_private_modules_stay_in_their_package():
+    """``integrators._common`` is the integrators' business: only its own package imports it
+    (``_checks`` and ``_aliases`` serve the whole package)."""
+    mods, graph = _graph()
+    bad = [f"{m} imports {t}" for m, targets in graph.items() for t in targets
+           if t.rpartition(".")[2].startswith("_") and t not in ("jaxbeam._checks", "jaxbeam._aliases")
+           and not m.startswith(t.rpartition(".")[0] + ".")]
+    assert not bad, "\n".join(bad)
+
+
+def test_old_module_paths_resolve_with_a_warning():
+    """The flat layout's paths (``jaxbeam.scenefile``) are the moved modules themselves, with a
+    DeprecationWarning; exported namespaces (``jaxbeam.lie``) resolve silently."""
+    import importlib
+    import sys
+    import warnings
+
+    from jaxbeam import _aliases
+
+    assert len(_aliases.MOVED) == sum(len(v) for v in _aliases.LAYERS.values())
+    for old, new in _aliases.MOVED.items():
+        assert (PKG / (new.replace(".", "/") + ".py")).exists(), new
+        assert not (PKG / f"{old}.py").exists(), old
+    sys.modules.pop("jaxbeam.scenefile", None)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        old = importlib.import_module("jaxbeam.scenefile")
+    assert old is importlib.import_module("jaxbeam.io.scenefile")
+    assert [str(x.message) for x in w if issubclass(x.category, DeprecationWarning)] == [
+        "jaxbeam.scenefile moved to jaxbeam.io.scenefile; the old path works for one more release"]
+    sys.modules.pop("jaxbeam.lie", None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lie = importlib.import_module("jaxbeam.lie")
+    assert lie is importlib.import_module("jaxbeam.geometry.lie")

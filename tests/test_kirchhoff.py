@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam import constraints as K
 from jaxbeam.integrators.genalpha import GeneralizedAlpha
 from jaxbeam.integrators.midpoint import ImplicitMidpoint
+from jaxbeam.model import constraints as K
 
 G = jnp.array([0.0, 0.0, -9.81])
 
@@ -76,7 +76,7 @@ def test_length_preserved_and_second_order(kind):
     orders = np.log2(np.array(d[:-1]) / np.array(d[1:]))
     assert np.all(np.abs(orders - 2) < 0.15), (d, orders)
     if kind == "genalpha":  # the lagged Jacobian (9×9 blocks with multipliers): same solution, same constraint
-        lag = GeneralizedAlpha(jnp.asarray(T / 80), rho_inf=jnp.asarray(0.9), jacobian=jb.newton.LaggedJacobian())
+        lag = GeneralizedAlpha(jnp.asarray(T / 80), rho_inf=jnp.asarray(0.9), jacobian=jb.LaggedJacobian())
         s, g, _, _, ok = _run(scene, lag, jnp.asarray(80))
         assert bool(ok) and float(g) < 1e-11, g
         assert float(np.linalg.norm(np.asarray(s.phi[-1]) - tips[0])) < 1e-9

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbeam import lie
+from jaxbeam.geometry import lie
 
 
 def np_hat(w):

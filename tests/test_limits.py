@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxbeam as jb
-from jaxbeam import lie
+from jaxbeam.geometry import lie
 
 
 def straight_nodes(n, length):

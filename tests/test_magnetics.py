@@ -9,15 +9,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import rk4
 from scipy.optimize import brentq
 from scipy.special import ellipe as sp_ellipe
 from scipy.special import ellipkm1
 
 import jaxbeam as jb
-from helpers import rk4
-from jaxbeam import bounds, coils, devices, elliptic, lie, magnets, poses, units
-from jaxbeam.energy import magnetic_energy, magnetic_forces
-from jaxbeam.fields import MU0
+from jaxbeam.environment import bounds, coils, elliptic, magnets
+from jaxbeam.environment.fields import MU0
+from jaxbeam.geometry import lie, poses
+from jaxbeam.io import units
+from jaxbeam.model import devices
+from jaxbeam.model.energy import magnetic_energy, magnetic_forces
 from jaxbeam.statics import solve_static
 
 magpy = pytest.importorskip("magpylib")

@@ -10,9 +10,9 @@ import pytest
 trimesh = pytest.importorskip("trimesh")
 
 import jaxbeam as jb  # noqa: E402
-from jaxbeam.contact import Contact, contact_forces  # noqa: E402
-from jaxbeam.mesh_sdf import MeshObstacle, mesh_signed_distance  # noqa: E402
-from jaxbeam.obstacles import HalfSpace, Sphere  # noqa: E402
+from jaxbeam.environment.contact import Contact, contact_forces  # noqa: E402
+from jaxbeam.environment.mesh_sdf import MeshObstacle, mesh_signed_distance  # noqa: E402
+from jaxbeam.environment.obstacles import HalfSpace, Sphere  # noqa: E402
 
 HALF = np.array([0.01, 0.005, 0.005])  # half-sides of the test box (m)
 
@@ -167,7 +167,7 @@ def test_scene_file_mesh_obstacle(tmp_path):
     """A ``kind = "mesh"`` obstacle names its file relative to the scene file (here in mm, scaled
     to m): the built obstacle is the mesh's distance, the file round-trips, and a missing file or
     a bad key is refused by name."""
-    from jaxbeam.scenefile import SceneFileError, dumps_scene, load_scene, loads_scene
+    from jaxbeam.io.scenefile import SceneFileError, dumps_scene, load_scene, loads_scene
 
     box = trimesh.creation.box((60.0, 60.0, 40.0))  # mm: top face at z = 20 mm
     box.export(tmp_path / "floor.stl")

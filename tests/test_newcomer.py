@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam import lie
+from jaxbeam.geometry import lie
 
 simulate_module = importlib.import_module("jaxbeam.simulate")  # the module (jb.simulate is the function)
 

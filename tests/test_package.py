@@ -33,13 +33,13 @@ def test_submodule_named_like_a_function_keeps_the_function():
     # importing jaxbeam.simulate (the module) must not replace jaxbeam.simulate (the function)
     out = _fresh("import jaxbeam.simulate, jaxbeam, types; from jaxbeam import simulate; "
                  "print(isinstance(jaxbeam.simulate, types.ModuleType), simulate is jaxbeam.simulate, "
-                 "callable(simulate), type(jaxbeam.lie).__name__)")
+                 "callable(simulate), type(jaxbeam.geometry.lie).__name__)")
     assert out.split() == ["False", "True", "True", "module"]
 
 
 def test_submodules_reachable_as_attributes_and_unknown_names_raise():
-    assert isinstance(jaxbeam.scenefile, types.ModuleType) and jaxbeam.scenefile.load_scene is jaxbeam.load_scene
-    assert isinstance(jaxbeam.lie, types.ModuleType) and isinstance(jaxbeam.xla_options, types.ModuleType)
+    assert isinstance(jaxbeam.io.scenefile, types.ModuleType) and jaxbeam.io.scenefile.load_scene is jaxbeam.load_scene
+    assert isinstance(jaxbeam.geometry.lie, types.ModuleType) and isinstance(jaxbeam.runtime.xla_options, types.ModuleType)
     try:
         jaxbeam.no_such_name
     except AttributeError as e:
@@ -72,7 +72,7 @@ def test_help_argument_errors_and_missing_files_do_not_import_jax():
 def test_first_import_of_each_submodule_works():
     # with a lazy package a submodule may be the first one loaded: no import cycle may depend on
     # the order the package used to import them in
-    out = _fresh("import jaxbeam.simulate, jaxbeam.statics, jaxbeam.results, jaxbeam.plot; print('ok')")
+    out = _fresh("import jaxbeam.simulate, jaxbeam.statics, jaxbeam.io.results, jaxbeam.io.plot; print('ok')")
     assert out.strip() == "ok"
     out = _fresh("import jaxbeam.integrators.diffrax_route; print('ok')")
     assert out.strip() == "ok"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam.planar import PlanarLGVI, check_planar, embed_planar, planar_elastic_energy
+from jaxbeam.integrators.planar import PlanarLGVI, check_planar, embed_planar, planar_elastic_energy
 
 
 def test_planar_energy_equals_3d():
@@ -49,9 +49,9 @@ def test_non_planar_scene_is_refused():
 def test_contact_and_fluid_are_refused_by_the_planar_model():
     """The planar model has no contact or fluid terms: a scene with them is refused, not run
     without them."""
-    from jaxbeam.contact import Contact
-    from jaxbeam.fluid import Fluid
-    from jaxbeam.obstacles import HalfSpace
+    from jaxbeam.environment.contact import Contact
+    from jaxbeam.environment.fluid import Fluid
+    from jaxbeam.environment.obstacles import HalfSpace
 
     rod = jb.Rod.straight(0.1, 4, jb.CircularSection(1e-3), jb.Material(E=1e6, rho=1e3, nu=0.5))
     floor = Contact.for_rod(rod, (HalfSpace((0.0, 0.0, -0.01), (0.0, 0.0, 1.0)),), 1e-3)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from matplotlib.collections import LineCollection
 
-from jaxbeam import plot
+from jaxbeam.io import plot
 
 N, S = 6, 9
 

@@ -4,10 +4,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import helix, random_config, soft_rod
 
 import jaxbeam as jb
-from jaxbeam import lie
-from helpers import helix, random_config, soft_rod
+from jaxbeam.geometry import lie
 
 
 def test_seed_tensors_match_trace_forms():

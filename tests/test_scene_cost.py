@@ -2,9 +2,9 @@
 
 import jax
 import jax.numpy as jnp
+from helpers import soft_rod
 
 import jaxbeam as jb
-from helpers import soft_rod
 
 
 def n_eqns(scene):

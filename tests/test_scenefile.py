@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from helpers import DELETE, mutate
 
-from jaxbeam.scenefile import SceneFileError, SceneSpec, dumps_scene, load_scene, loads_scene, save_scene
+from jaxbeam.io.scenefile import SceneFileError, SceneSpec, dumps_scene, load_scene, loads_scene, save_scene
 
 EX = Path(__file__).resolve().parents[1] / "examples" / "scenes"
 
@@ -107,7 +107,7 @@ def test_all_problems_reported_at_once(tmp_path):
 
 
 def dumps_toml_raw(d):
-    from jaxbeam.scenefile import dump_toml
+    from jaxbeam.io.scenefile import dump_toml
 
     return dump_toml(d)
 
@@ -138,7 +138,7 @@ def test_p1_json_equals_toml():
 
 @pytest.mark.parametrize("name", ["P1", "P2", "P3"])
 def test_examples_match_cases(name):
-    from jaxbeam.cases import case_scene
+    from jaxbeam.io.cases import case_scene
 
     scene = load_scene(EX / f"{name}.toml").build_scene()
     ref, _ = case_scene(name, 50)
@@ -238,12 +238,11 @@ def test_curved_kirchhoff_moving_base_gradient_field(tmp_path):
 
 
 def test_shipped_case_copies_equal_the_shared_cases():
-    """jaxbeam/cases_data holds verbatim copies of ../shared/cases (used when that folder is
+    """jaxbeam/io/cases_data holds verbatim copies of ../shared/cases (used when that folder is
     absent); where the shared folder exists they must be byte-identical."""
     from pathlib import Path
 
-    from jaxbeam import cases
-
+    from jaxbeam.io import cases
     shared = Path(cases.__file__).resolve().parents[1].parent / "shared" / "cases"
     shipped = sorted(p.name for p in cases.SHIPPED.glob("*.json"))
     assert shipped, "no shipped case files"

@@ -13,9 +13,11 @@ import pytest
 from helpers import DELETE, mutate
 
 import jaxbeam as jb
-from jaxbeam import coils, devices, magnets, poses
-from jaxbeam import scenefile as sf
-from jaxbeam.scenefile import SceneFileError, SceneSpec, dumps_scene, load_scene, loads_scene, save_scene
+from jaxbeam.environment import coils, magnets
+from jaxbeam.geometry import poses
+from jaxbeam.io import scenefile as sf
+from jaxbeam.io.scenefile import SceneFileError, SceneSpec, dumps_scene, load_scene, loads_scene, save_scene
+from jaxbeam.model import devices
 
 ROOT = Path(__file__).resolve().parents[1]
 EX = ROOT / "examples" / "scenes"

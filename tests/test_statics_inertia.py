@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam.blocktri import BlockTridiagonal, block_inertia
+from jaxbeam.solvers.blocktri import BlockTridiagonal, block_inertia
 from jaxbeam.statics import StaticSolveError, solve_static, tangent_stiffness
 
 L = 1.0

@@ -1,7 +1,7 @@
 """Strategy objects and the failure convention: checkpointing strategies (same gradient as the
 former ``checkpoint=True | "steps" | False``, which warn), Jacobian reuse policies (the lagged
 Jacobian of the midpoint rule converges to the fresh one's steps), and ``Solution.result``
-(the :class:`~jaxbeam.outcome.RESULTS` item of a converged, a non-finite and an unconverged run,
+(the :class:`~jaxbeam.integrators.outcome.RESULTS` item of a converged, a non-finite and an unconverged run,
 and the error message built from it)."""
 
 import warnings
@@ -15,8 +15,8 @@ from helpers import soft_rod
 
 import jaxbeam as jb
 from jaxbeam.checkpointing import NoCheckpoint, RecursiveCheckpoint, StepCheckpoint
-from jaxbeam.newton import FreshJacobian, LaggedJacobian
-from jaxbeam.outcome import RESULTS, failure_message, first_failure
+from jaxbeam.integrators.outcome import RESULTS, failure_message, first_failure
+from jaxbeam.solvers.newton import FreshJacobian, LaggedJacobian
 
 N, DT, STEPS = 5, 2e-5, 64
 W = jnp.array([0.3, -0.7, 1.1])
@@ -188,7 +188,7 @@ def test_scene_file_jacobian_string_becomes_the_object_without_a_warning():
     :class:`LaggedJacobian` (with the file's ``theta_max``), not the deprecated string option."""
     import warnings
 
-    from jaxbeam.scenefile import load_scene
+    from jaxbeam.io.scenefile import load_scene
 
     root = Path(__file__).resolve().parents[1]
     spec = load_scene(root / "examples" / "scenes" / "P1.toml").replace(**{
@@ -197,7 +197,7 @@ def test_scene_file_jacobian_string_becomes_the_object_without_a_warning():
     with warnings.catch_warnings():
         warnings.simplefilter("error", DeprecationWarning)
         _, integ, _ = spec.build()
-    assert integ.jacobian == jb.newton.LaggedJacobian(theta_max=0.3)
+    assert integ.jacobian == jb.LaggedJacobian(theta_max=0.3)
     bad = spec.replace(**{"integrator.options.jacobian": "sometimes"})
     with pytest.raises(ValueError, match="integrator.options.jacobian"):
         bad.build()
@@ -210,10 +210,10 @@ def _atan_residual(x, p):
 
 def test_backtracking_rescues_a_newton_iteration_that_diverges():
     """``arctan(x) = p`` from x₀ = 3: full Newton steps overshoot and diverge (|x| grows each
-    iteration past |x| ≈ 1.39); :class:`~jaxbeam.newton.Backtracking` on the residual norm
+    iteration past |x| ≈ 1.39); :class:`~jaxbeam.solvers.newton.Backtracking` on the residual norm
     converges to ``tan p`` in a few iterations, and the implicit-function derivative is
     ``1 + tan² p``."""
-    from jaxbeam.newton import Backtracking, NoLineSearch, ResidualNorm, newton_solve
+    from jaxbeam.solvers.newton import Backtracking, NoLineSearch, ResidualNorm, newton_solve
 
     x0, p = jnp.full((1, 1), 3.0), jnp.asarray(0.1)
     term = ResidualNorm(rtol=0.0, atol=1e-13)
@@ -228,7 +228,7 @@ def test_backtracking_rescues_a_newton_iteration_that_diverges():
 
 
 def test_newton_policies_refuse_bad_settings_naming_them():
-    from jaxbeam.newton import Backtracking, CorrectionNorm, NaturalMonotonicity, newton_solve
+    from jaxbeam.solvers.newton import Backtracking, CorrectionNorm, NaturalMonotonicity, newton_solve
 
     with pytest.raises(ValueError, match="decrease"):
         Backtracking(decrease=1.5)

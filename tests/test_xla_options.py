@@ -1,4 +1,4 @@
-"""jaxbeam's compiler options (jaxbeam.xla_options): applied to top-level programs only, the user's
+"""jaxbeam's compiler options (jaxbeam.runtime.xla_options): applied to top-level programs only, the user's
 XLA_FLAGS and explicit options win, results unchanged."""
 
 import jax
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam import xla_options
+from jaxbeam.runtime import xla_options
 
 YNN = "xla_cpu_experimental_ynn_fusion_type"
 

@@ -1,15 +1,15 @@
 """Helpers shared by the implicit integrators and the diffrax route (not public API): free masks,
-increments and boundary prescriptions, dissipative forces and accelerations, scales of the Newton
-residuals. The Newton solves themselves are :mod:`jaxbeam.newton`'s."""
+increments and boundary prescriptions, the state's forces and accelerations, scales of the Newton
+residuals. The Newton solves themselves are :mod:`jaxbeam.solvers.newton`'s."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 
-from ..lie import exp_so3, log_so3, mtm
-from ..scene import RodState
-from ..strain_map import strain_geometry, strain_pullback, strain_pushforward
+from ..geometry.lie import exp_so3, log_so3, mtm
+from ..model.dissipation import rayleigh_forces
+from ..model.scene import RodState
 
 _vexp = jax.vmap(exp_so3)
 _vlog = jax.vmap(log_so3)
@@ -44,62 +44,17 @@ def prescribe_increment(scene, state, guess, t1, reference):
     return jnp.concatenate([jnp.where(pf, guess[:, :3], dphi), jnp.where(rf, guess[:, 3:], dth)], -1)
 
 
-def kv_force(scene, geometry, eps_dot, kap_dot):
-    """Kelvin–Voigt force (spatial f, body τ) at the configuration of ``geometry``
-    (:func:`jaxbeam.strain_map.strain_geometry`) for given strain rates:
-    ``−Σ h (F ε̇·∂ε/∂q + G κ̇·∂κ/∂q)`` (right-trivialised), i.e. the strain-map transpose applied to
-    the viscous stresses (closed form, differentiable in the rates, so Newton Jacobians and
-    implicit-function derivatives see the velocity dependence)."""
-    hh = geometry.h[:, None]
-    gp, gt = strain_pullback(geometry, hh * scene.damping.F * eps_dot, hh * scene.damping.G * kap_dot)
-    return -gp, -gt
-
-
-def drag_force(scene, v, omega):
-    w = scene.rod.node_weights()
-    c = jnp.broadcast_to(scene.drag.c, w.shape) * w
-    cr = jnp.broadcast_to(scene.drag.c_rot, w.shape) * w
-    return -c[:, None] * v, -cr[:, None] * omega
-
-
-def rayleigh_forces(scene, phi, R, v, omega, t=0.0, friction=None):
-    """Dissipative forces of the Rayleigh potential (Kelvin–Voigt + drag, contact friction with
-    the obstacles at time ``t``, fluid drag) at the state ``(φ, R, v, ω)``, evaluated from the
-    instantaneous velocities (``friction``: the contact friction's forces and torques when the
-    caller has them, as :func:`state_forces` does)."""
-    f = jnp.zeros_like(phi)
-    tau = jnp.zeros_like(phi)
-    if scene.damping is not None:  # exact strain rates along (v, ω_body), one strain geometry
-        g = strain_geometry(phi, R, scene.rod.h)
-        fk, tk = kv_force(scene, g, *strain_pushforward(g, v, omega))
-        f, tau = f + fk, tau + tk
-    if scene.drag is not None:
-        fd, td = drag_force(scene, v, omega)
-        f, tau = f + fd, tau + td
-    contact = getattr(scene, "contact", None)
-    if contact is not None and contact.friction is not None:  # normal force of (φ, R), walls at t
-        from ..contact import friction_forces
-
-        ff, tf = friction_forces(contact, scene.rod, phi, R, v, omega, t) if friction is None else friction
-        f, tau = f + ff, tau + tf
-    if getattr(scene, "fluid", None) is not None:  # drag relative to the flow at t
-        from ..fluid import fluid_drag_forces
-
-        f = f + fluid_drag_forces(scene.fluid, scene.rod, phi, v, t)
-    return f, tau
-
-
 def state_forces(scene, phi, R, v, omega, t):
-    """The applied forces (:func:`jaxbeam.energy.applied_forces`) and the Rayleigh forces
+    """The applied forces (:func:`jaxbeam.model.energy.applied_forces`) and the Rayleigh forces
     (:func:`rayleigh_forces`) at the state ``(φ, R, v, ω)``, time ``t``, as ``((f, τ), (f_d, τ_d))``.
     With contact and friction both evaluate the obstacles' distances and normals at the same Gauss
     points, so they share one evaluation (and a Newton Jacobian one linearisation of it)."""
-    from ..energy import applied_forces
+    from ..model.energy import applied_forces
 
     contact = getattr(scene, "contact", None)
     if contact is None or contact.friction is None:
         return applied_forces(scene, phi, R, t), rayleigh_forces(scene, phi, R, v, omega, t)
-    from ..contact import contact_and_friction_forces
+    from ..environment.contact import contact_and_friction_forces
 
     fn, fr = contact_and_friction_forces(contact, scene.rod, phi, R, v, omega, t)
     return applied_forces(scene, phi, R, t, contact=fn), rayleigh_forces(scene, phi, R, v, omega, t, friction=fr)

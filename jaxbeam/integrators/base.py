@@ -20,8 +20,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ..newton import NEWTON_SOLUTION
-from ..outcome import RESULTS
+from ..solvers.newton import NEWTON_SOLUTION
+from .outcome import RESULTS
 
 __all__ = ["AbstractIntegrator", "StepStats"]
 

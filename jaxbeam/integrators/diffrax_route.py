@@ -64,10 +64,11 @@ import numpy as np
 import optimistix as optx
 
 from .._checks import concrete
-from ..lie import quaternion_from_rotation, rotation_from_quaternion
-from ..scene import RodState, Scene
-from ..xla_options import filter_jit
+from ..geometry.lie import quaternion_from_rotation, rotation_from_quaternion
+from ..model.scene import RodState, Scene
+from ..runtime.xla_options import filter_jit
 from ._common import accelerations
+from .outcome import SimulationError
 
 __all__ = ["simulate_diffrax", "DiffraxSolution", "DIFFRAX_SOLVERS", "fastest_time_scale"]
 
@@ -296,9 +297,6 @@ def _raise_on_failure(sol, max_steps, rtol, atol):
         return eqx.tree_at(lambda s: s.states, sol, states)
     if bool(np.all(ok)):
         return sol
-    from ..simulate import (
-        SimulationError,  # here: jaxbeam.simulate imports this package
-    )
 
     t = float(np.min(np.asarray(sol.t_reached)))
     raise SimulationError(

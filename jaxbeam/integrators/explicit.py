@@ -24,15 +24,16 @@ import jax
 import jax.numpy as jnp
 
 from .._checks import concrete, is_traced
-from ..energy import applied_forces, dissipative_forces
-from ..lie import cayley, hat, mm, mtv
-from ..newton import NEWTON_SOLUTION, newton_small
-from ..outcome import RESULTS
-from ..rod import element_strains
-from ..scene import RodState
-from ..stability import explicit_stability_limit
-from ..strain_map import STRAIN_GEOMETRY
+from ..geometry.lie import cayley, hat, mm, mtv
+from ..geometry.strain_map import STRAIN_GEOMETRY
+from ..model.dissipation import dissipative_forces
+from ..model.energy import applied_forces
+from ..model.rod import element_strains
+from ..model.scene import RodState
+from ..solvers.newton import NEWTON_SOLUTION, newton_small
 from .base import AbstractIntegrator, StepStats
+from .outcome import RESULTS
+from .stability import explicit_stability_limit
 
 __all__ = ["ExplicitLGVI"]
 
@@ -62,7 +63,7 @@ def _cayley_jacobian(f, args):
 
 def _cayley_increment(f):
     """``cay(f) − I = 2/(1+|f|²)(f^ + f^²)``, formed without the identity so that the small
-    increment of a step keeps its relative precision (:func:`jaxbeam.lie.cayley` is ``I`` plus it)."""
+    increment of a step keeps its relative precision (:func:`jaxbeam.geometry.lie.cayley` is ``I`` plus it)."""
     F = hat(f)
     return 2.0 / (1 + jnp.dot(f, f)) * (F + mm(F, F))
 
@@ -126,7 +127,7 @@ class ExplicitLGVI(AbstractIntegrator):
     #: increment ``R(cay(f) − I)`` formed on its own. Without it, in float32 the rounding of
     #: ``cay(f)`` (entries near 1 carrying an increment of order ``|ω|Δt``) costs orthogonality
     #: alike at every step, and the tip error grows linearly with the step count (up to about
-    #: 0.4·steps·eps of the length, :mod:`jaxbeam.precision`); with it a float32 step takes
+    #: 0.4·steps·eps of the length, :mod:`jaxbeam.runtime.precision`); with it a float32 step takes
     #: about 1.2× as long. ``None``: on for dtypes narrower than float64, off in float64 (whose
     #: rounding is negligible at any affordable step count; the float64 step is then the plain
     #: one, unchanged).

@@ -33,9 +33,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .. import constraints as K
-from ..blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
-from ..newton import (
+from ..model import constraints as K
+from ..model.scene import RodState
+from ..solvers.blocktri import assemble_block_tridiagonal, block_tridiagonal_solve
+from ..solvers.newton import (
     AbstractJacobianReuse,
     AbstractLineSearch,
     CorrectionNorm,
@@ -46,7 +47,6 @@ from ..newton import (
     empty_factors,
     newton_solve,
 )
-from ..scene import RodState
 from . import _common as C
 from .base import AbstractIntegrator, StepStats
 
@@ -194,11 +194,11 @@ class GeneralizedAlpha(AbstractIntegrator):
     correction satisfies ``max|δ| ≤ atol + rtol·max|Δq|`` (units ℓ and rad), or after ``max_iter``
     iterations (per predictor; ``iterations`` counts both tries); ``StepStats.residual`` is the last
     correction max|δ|. ``max_step`` caps each correction (a trust region). ``line_search``: the
-    damping of the Newton corrections (:mod:`jaxbeam.newton`), off by default (full steps within
-    the trust region); a policy object — :class:`~jaxbeam.newton.Backtracking` (the residual
+    damping of the Newton corrections (:mod:`jaxbeam.solvers.newton`), off by default (full steps within
+    the trust region); a policy object — :class:`~jaxbeam.solvers.newton.Backtracking` (the residual
     norm must decrease, Armijo; for stiff contact, where full steps overshoot and Newton
-    diverges), :class:`~jaxbeam.newton.NaturalMonotonicity` (Deuflhard's test on the simplified
-    correction), :class:`~jaxbeam.newton.NoLineSearch` — or, as before, ``"natural"`` /
+    diverges), :class:`~jaxbeam.solvers.newton.NaturalMonotonicity` (Deuflhard's test on the simplified
+    correction), :class:`~jaxbeam.solvers.newton.NoLineSearch` — or, as before, ``"natural"`` /
     ``"residual"`` with ``ls_steps > 0`` trials. ``initial_acceleration``: "filtered" (default,
     a₀ = (I + βh²M⁻¹K)⁻¹V̇₀: the resolved modes keep their consistent acceleration, the unresolved
     stiff ones do not get a step-load kick h·V̇₀ that would throw the next rotations out of Newton's

@@ -26,10 +26,14 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .. import constraints as K
-from ..energy import load_forces, potential_energy
-from ..lie import mtm, mtv, mv
-from ..newton import (
+from ..geometry.lie import mtm, mtv, mv
+from ..geometry.strain_map import strain_geometry
+from ..model import constraints as K
+from ..model.dissipation import drag_force, kv_force
+from ..model.energy import load_forces, potential_energy
+from ..model.rod import element_strains
+from ..model.scene import RodState
+from ..solvers.newton import (
     AbstractJacobianReuse,
     AbstractLineSearch,
     CorrectionNorm,
@@ -41,9 +45,6 @@ from ..newton import (
     empty_factors,
     newton_solve,
 )
-from ..rod import element_strains
-from ..scene import RodState
-from ..strain_map import strain_geometry
 from . import _common as C
 from .base import AbstractIntegrator, StepStats
 
@@ -90,18 +91,18 @@ def _nonconservative(scene, phi0, R0, phi1, R1, t_mid, h):
     if scene.damping is not None:
         e0, k0 = element_strains(phi0, R0, rod.h)
         e1, k1 = element_strains(phi1, R1, rod.h)
-        fk, tk = C.kv_force(scene, strain_geometry(phim, Rm, rod.h), (e1 - e0) / h, (k1 - k0) / h)
+        fk, tk = kv_force(scene, strain_geometry(phim, Rm, rod.h), (e1 - e0) / h, (k1 - k0) / h)
         f, tau = f + fk, tau + tk
     if scene.drag is not None:
-        fd, td = C.drag_force(scene, (phi1 - phi0) / h, dth / h)
+        fd, td = drag_force(scene, (phi1 - phi0) / h, dth / h)
         f, tau = f + fd, tau + td
     if friction:  # contact friction at the midpoint, with the step's mean velocities
-        from ..contact import friction_forces
+        from ..environment.contact import friction_forces
 
         ff, tf = friction_forces(scene.contact, rod, phim, Rm, (phi1 - phi0) / h, dth / h, t_mid)
         f, tau = f + ff, tau + tf
     if fluid:
-        from ..fluid import fluid_drag_forces
+        from ..environment.fluid import fluid_drag_forces
 
         f = f + fluid_drag_forces(scene.fluid, rod, phim, (phi1 - phi0) / h, t_mid)
     Em = C._vexp(0.5 * dth)  # body frame at R_mid → body frame at R_k
@@ -139,7 +140,7 @@ def _lam_scale(rod, h):
 
 def _residual_constrained(delta, base, args):
     """RATTLE first stage: ``p_k + D₁L_d + f⁻ + (h/2) f_c(q_k, λ) = 0`` and ``g(q_{k+1}) = 0``;
-    unknown (N+1, 9) = (Δq, λ̃) with λ = s·λ̃ (see :mod:`jaxbeam.constraints`)."""
+    unknown (N+1, 9) = (Δq, λ̃) with λ = s·λ̃ (see :mod:`jaxbeam.model.constraints`)."""
     scene, st, t_mid, h = args
     rod = scene.rod
     x = base + delta
@@ -160,7 +161,7 @@ def _residual_constrained(delta, base, args):
 
 def _increment_residual(x, args):
     """The step residual as a function of the increment ``x`` itself (the unknown of the
-    correction-norm Newton of the lagged Jacobian, :func:`jaxbeam.newton.newton_solve`); constrained rows
+    correction-norm Newton of the lagged Jacobian, :func:`jaxbeam.solvers.newton.newton_solve`); constrained rows
     ``x − target`` in the units of the increment test."""
     scene, target = args[0], args[4]
     return (_residual_constrained if scene.constraint is not None else _residual)(x - target, target, args[:4])
@@ -178,7 +179,7 @@ class ImplicitMidpoint(AbstractIntegrator):
     Newton settings as in :class:`GeneralizedAlpha`: ``rtol``/``atol`` on the dimensionless
     residual (momentum balance scaled to increments in units of ℓ and radians, divided by the
     round-off amplification ``1 + h²ω_e²/4``), ``max_iter``. Damping: ``line_search``, a policy
-    object of :mod:`jaxbeam.newton` (e.g. :class:`~jaxbeam.newton.Backtracking`), or None (the
+    object of :mod:`jaxbeam.solvers.newton` (e.g. :class:`~jaxbeam.solvers.newton.Backtracking`), or None (the
     default): backtracking on the residual, ``ls_steps`` halvings (its max-norm with the fresh
     Jacobian, its 2-norm in ``ls_steps`` trials with the lagged one).
 

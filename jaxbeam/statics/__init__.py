@@ -23,7 +23,7 @@ costs several damped Newton iterations), a Newton correction (full steps capped 
 on ``max|z|``, damped by a natural-monotonicity test on successive corrections: a residual-norm line
 search stalls on stiff rods, whose stretch rows dominate any residual norm), or the acceptance of a
 converged point followed by the next predictor. The corrector's trust region, damping and
-stopping tests are the Newton policies of :mod:`jaxbeam.newton`. Two ways of stepping share that
+stopping tests are the Newton policies of :mod:`jaxbeam.solvers.newton`. Two ways of stepping share that
 loop:
 
 * *load control*: ``λ`` is prescribed per step; tangent predictor ``Δλ·b``; steps grow ×1.5 after
@@ -58,8 +58,8 @@ compiled loop (a ``lax.scan`` over the three phases).
 (:mod:`jaxbeam.statics.layouts`: block size, number of position components, base configuration,
 retraction, free rows, z weights, scaled residual, stability). Three layouts: the 3D Cosserat rod
 (``model="3d"``); the planar reduced model (``model="planar"``, an in-plane scene checked by
-:func:`jaxbeam.planar.check_planar`: 3 unknowns per node ``(dx, dz, dθ_y)``, 3×3 blocks, the
-residual of :func:`jaxbeam.planar.planar_forces`; its stability index and ``stability`` see
+:func:`jaxbeam.integrators.planar.check_planar`: 3 unknowns per node ``(dx, dz, dθ_y)``, 3×3 blocks, the
+residual of :func:`jaxbeam.integrators.planar.planar_forces`; its stability index and ``stability`` see
 in-plane perturbations only); and the Kirchhoff (inextensible, unshearable) rod of a scene with
 ``constraint=Inextensible()``: 9 unknowns per node (increments and multipliers), the constraint
 rows ``ε = ε₀``, the stability index from the inertia of the symmetrised saddle-point Jacobian less

@@ -3,7 +3,7 @@ one ``lax.while_loop`` (:func:`continuation`), the solve core of :func:`~jaxbeam
 (continuation, branch switching, stability, implicit-function derivatives), the sweep and the
 recorded path. Generic in the layout (:mod:`jaxbeam.statics.layouts`); the method is described in
 :mod:`jaxbeam.statics`; the corrector's Newton policies (trust region, natural-monotonicity
-damping, stopping tests) are :mod:`jaxbeam.newton`'s.
+damping, stopping tests) are :mod:`jaxbeam.solvers.newton`'s.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..blocktri import BlockTridiagonal, block_factor, block_substitute, block_tridiagonal_solve
-from ..newton import CorrectionNorm, NaturalMonotonicity, ResidualNorm, iterate, lazy, trust_region
-from ..scene import RodState
-from ..xla_options import filter_jit
+from ..model.scene import RodState
+from ..runtime.xla_options import filter_jit
+from ..solvers.blocktri import BlockTridiagonal, block_factor, block_substitute, block_tridiagonal_solve
+from ..solvers.newton import CorrectionNorm, NaturalMonotonicity, ResidualNorm, iterate, lazy, trust_region
 from .homotopy import conservative_loads, make_homotopy, residual_tolerance
 from .layouts import LAYOUTS
 from .results import StaticPath, StaticResult
@@ -34,7 +34,7 @@ COSSERAT = LAYOUTS["3d"]
 def jacobian_with_parameter(fn, x, lam):
     """``(r, J, r_λ)`` of ``fn(x, lam)`` (x (n, b), nearest-neighbour coupled) from one
     linearisation: the block-tridiagonal ``J = ∂r/∂x`` by ``min(n, 3)·b`` coloured JVPs (as
-    :func:`~jaxbeam.blocktri.assemble_block_tridiagonal`) and ``∂r/∂λ`` by one more seed."""
+    :func:`~jaxbeam.solvers.blocktri.assemble_block_tridiagonal`) and ``∂r/∂λ`` by one more seed."""
     n, b = x.shape
     ncol = min(n, 3)
     node_in_color = np.arange(n)[None, :] % 3 == np.arange(ncol)[:, None]
@@ -115,7 +115,7 @@ class ContinuationState(eqx.Module):
     Jacobian ``J_s``, residual ``res_s``, stability index ``index_s``. Step control: ``step``,
     ``flip_step`` (the size to resume after a halving that located an index change), ``fixed`` (λ
     prescribed: load control or the final solve), ``goal``, ``relax`` (next pass relaxes the
-    positions). The corrector's damping memory (:class:`~jaxbeam.newton.NaturalMonotonicity`
+    positions). The corrector's damping memory (:class:`~jaxbeam.solvers.newton.NaturalMonotonicity`
     across passes): the last Newton point ``prev_base``, ``prev_lam``, ``prev_xacc``, its correction
     ``prev_dx``, ``prev_dl``, its norm ``prev_n`` and residual ``prev_res``, ``has_prev``, the step
     length ``a``, the halvings ``ls`` and corrections ``k`` of this step. Counters and reports:
@@ -185,7 +185,7 @@ def continuation(residual, base0, args0, lam0, target, tol, opts, zw, *, symmetr
     ``layout``: the unknowns (``b`` per node; ``zw`` (b,) their weights); ``scaling``: ``(rowscale,
     colscale)`` that make the Jacobian symmetric for the inertia count (default: the layout's of
     the columns only, ``1/zw``). The corrector is Newton's method with the policies of
-    :mod:`jaxbeam.newton`: a trust region on ``max|z|``, natural-monotonicity damping across
+    :mod:`jaxbeam.solvers.newton`: a trust region on ``max|z|``, natural-monotonicity damping across
     passes, a residual-norm test. Returns a dict: ``base``,
     ``lam``, ``J`` and its stability ``index`` (at ``base``),
     ``res``, ``ok``, counters, ``crit`` and the recorded ``path``; on failure the last accepted
@@ -404,7 +404,7 @@ def solve_core(static, dA, dB, lam_b, phi0, R0, t, opts, layout=COSSERAT, dense=
     critical mode; the imperfection removed) are a ``lax.scan``. ``layout``: the unknowns;
     ``dense`` (static): the stability by a dense eigendecomposition. The stability (and with
     ``branch="stable"`` the critical mode) of a phase is computed only where it is used
-    (:func:`~jaxbeam.newton.lazy`: under ``vmap`` once per solve, not once per phase and lane). ``shared``
+    (:func:`~jaxbeam.solvers.newton.lazy`: under ``vmap`` once per solve, not once per phase and lane). ``shared``
     (static): the leaves of ``dA`` and ``dB`` that are one array
     (:func:`~jaxbeam.statics.homotopy.shared_leaves`), not interpolated."""
     residual, scene_of = make_homotopy(static, t, layout, shared)

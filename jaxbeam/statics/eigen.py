@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..blocktri import BlockTridiagonal, block_factor, block_substitute
+from ..solvers.blocktri import BlockTridiagonal, block_factor, block_substitute
 
 __all__ = ["lowest_mode", "smallest_mode"]
 

@@ -10,9 +10,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ..boundary import AbstractLoad, DistributedForce, EndForce
-from ..fields import AbstractField
-from ..scene import RodState, Scene
+from ..environment.boundary import AbstractLoad, DistributedForce, EndForce
+from ..environment.fields import AbstractField
+from ..model.scene import RodState, Scene
 from .results import StaticResult
 
 __all__ = ["conservative_loads", "make_homotopy", "residual_tolerance", "scaled_scene", "scales", "shared_leaves",

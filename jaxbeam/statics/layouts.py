@@ -11,9 +11,9 @@ the stability value with its critical mode. Three layouts:
 
 * :class:`Cosserat` (``model="3d"``): ``(dφ, dθ)`` per node, ``φ + dφ``, ``R exp(hat(dθ))``;
 * :class:`Planar` (``model="planar"``): ``(dx, dz, dθ_y)`` of an in-plane scene
-  (:mod:`jaxbeam.planar`), 3×3 blocks;
+  (:mod:`jaxbeam.integrators.planar`), 3×3 blocks;
 * :class:`Kirchhoff` (a scene with ``constraint=Inextensible()``): ``(dφ, dθ, λ̃)`` per node, the
-  multiplier layout of :mod:`jaxbeam.constraints` (9×9 saddle-point blocks), multipliers
+  multiplier layout of :mod:`jaxbeam.model.constraints` (9×9 saddle-point blocks), multipliers
   ``λ = λ̃·EI/ℓ²``; the constraint rows ``g_e = ε_e − ε₀_e``.
 
 Every option of the static solves (load control, arc length, branch switching, sweeps, paths,
@@ -29,11 +29,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import constraints as K
-from ..blocktri import BlockTridiagonal
-from ..energy import applied_forces, internal_forces
-from ..lie import exp_so3
-from ..planar import embed_planar, planar_angles, planar_forces
+from ..geometry.lie import exp_so3
+from ..integrators.planar import embed_planar, planar_angles, planar_forces
+from ..model import constraints as K
+from ..model.energy import applied_forces, internal_forces
+from ..solvers.blocktri import BlockTridiagonal
 from .eigen import lowest_mode, smallest_mode
 from .homotopy import conservative_loads, scales
 
@@ -149,9 +149,9 @@ class Cosserat(AbstractLayout):
 
 
 class Planar(AbstractLayout):
-    """The planar reduced model (:mod:`jaxbeam.planar`): ``(dx, dz, dθ_y)`` per node on an in-plane
+    """The planar reduced model (:mod:`jaxbeam.integrators.planar`): ``(dx, dz, dθ_y)`` per node on an in-plane
     base, retraction ``φ + (dx, 0, dz), R exp(dθ_y e_y)``; the residual is the planar model's
-    (:func:`~jaxbeam.planar.planar_forces`: gradient of the planar potential plus projected
+    (:func:`~jaxbeam.integrators.planar.planar_forces`: gradient of the planar potential plus projected
     loads). Its stability sees in-plane perturbations only."""
 
     name: ClassVar[str] = "planar"
@@ -181,7 +181,7 @@ class Planar(AbstractLayout):
 class Kirchhoff(AbstractLayout):
     """The inextensible, unshearable rod (``constraint=Inextensible()``, the constrained
     equations (3.2)): ``(dφ, dθ, λ̃)`` per node (the multiplier layout of
-    :mod:`jaxbeam.constraints`), base ``(φ, R, λ̃)``; residual: the force/torque balance with the
+    :mod:`jaxbeam.model.constraints`), base ``(φ, R, λ̃)``; residual: the force/torque balance with the
     constraint forces ``f_c(q, λ)`` (rows scaled by ``ℓ²/EI`` and ``ℓ/EI``) and the constraints
     ``g_e = ε_e − ε₀_e``, multipliers ``λ = λ̃·EI/ℓ²``; the internal force of a result is the
     multiplier (``StaticResult.n = λ``, material frame). The multipliers have weight 0 in the

@@ -7,10 +7,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..blocktri import assemble_block_tridiagonal
-from ..energy import applied_forces
-from ..scene import Scene
-from ..xla_options import filter_jit
+from ..model.energy import applied_forces
+from ..model.scene import Scene
+from ..runtime.xla_options import filter_jit
+from ..solvers.blocktri import assemble_block_tridiagonal
 from .layouts import free6, retract_cosserat
 from .results import StaticResult
 

@@ -7,7 +7,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from ..scene import RodState
+from ..model.scene import RodState
 
 __all__ = ["StaticPath", "StaticResult", "StaticSolveError", "raise_if_unconverged"]
 

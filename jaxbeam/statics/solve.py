@@ -15,10 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
-from .. import constraints as K
 from .._checks import concrete
-from ..planar import check_planar, embed_planar, planar_angles
-from ..scene import RodState, Scene
+from ..integrators.planar import check_planar, embed_planar, planar_angles
+from ..model import constraints as K
+from ..model.scene import RodState, Scene
 from .continuation import make_options, path_core, solve_core, sweep_core
 from .homotopy import scaled_scene, shared_leaves, start_configuration
 from .layouts import Kirchhoff, layout_of
@@ -56,7 +56,7 @@ def _stability_mode(stability):
 def _model_layout(scene, model):
     """The layout of a scene and ``model`` ('3d' or 'planar'): :class:`~.layouts.Kirchhoff` for a
     scene with a constraint (``model="3d"``), else ``model``'s; for 'planar' the scene is checked
-    to be planar (:func:`~jaxbeam.planar.check_planar`, which also refuses constrained scenes)."""
+    to be planar (:func:`~jaxbeam.integrators.planar.check_planar`, which also refuses constrained scenes)."""
     layout = layout_of(model)
     if not isinstance(scene, Scene):
         raise ValueError(f"scene must be a jaxbeam.Scene; got {type(scene).__name__}")
@@ -125,8 +125,8 @@ def solve_static(scene: Scene, init: RodState | StaticResult | None = None, *,
     load: the result is the post-buckled branch, ``switched`` True. ``branch="path"`` (default)
     returns the equilibrium continued along the path, stable or not.
 
-    ``model="planar"``: the planar reduced model (:mod:`jaxbeam.planar`) of an in-plane scene
-    (checked by :func:`~jaxbeam.planar.check_planar`, which raises ``ValueError`` for a non-planar
+    ``model="planar"``: the planar reduced model (:mod:`jaxbeam.integrators.planar`) of an in-plane scene
+    (checked by :func:`~jaxbeam.integrators.planar.check_planar`, which raises ``ValueError`` for a non-planar
     or constrained scene): Newton on 3 unknowns per node ``(dx, dz, dθ_y)`` with 3×3 blocks and the
     planar model's forces, instead of 6; the result is the same :class:`StaticResult` of the
     embedded 3D state (the same equilibrium as the 3D solve, to round-off, and the same
