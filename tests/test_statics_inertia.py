@@ -10,6 +10,7 @@ import warnings
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import LAYOUTS, layout_scene, solve_layout
 
 import jaxbeam as jb
 from jaxbeam.solvers.blocktri import BlockTridiagonal, block_inertia
@@ -92,13 +93,15 @@ def test_inertia_and_stability_of_the_euler_column():
     np.testing.assert_allclose(float(below.stability), float(dense_b.stability), rtol=1e-8)
 
 
-def test_stability_of_a_follower_load_matches_dense():
-    """A transverse follower end force (non-conservative): the O(N) value (smallest real part of
-    the Ritz values nearest zero) equals the dense eigenvalues' smallest real part."""
+@pytest.mark.parametrize("layout", [pytest.param(x, marks=() if x == "cosserat" else pytest.mark.slow) for x in LAYOUTS])
+def test_stability_of_a_follower_load_matches_dense(layout):
+    """A transverse follower end force (non-conservative), in every layout: the O(N) value
+    (smallest real part of the Ritz values nearest zero) equals the dense eigenvalues' smallest
+    real part."""
     rod = column_rod(8)
     EI = float(rod.K[0, 1])
-    sc = jb.Scene(rod, loads=(jb.EndForce(jnp.asarray([0.0, 0.0, -2.0 * EI], rod.dtype), follower=True),))
-    a, d = solve_static(sc), solve_static(sc, stability="dense")
+    sc = layout_scene(layout, rod, F_follower=(0.0, 0.0, -2.0 * EI))
+    a, d = solve_layout(layout, sc), solve_layout(layout, sc, stability="dense")
     assert bool(a.converged) and float(a.stability) > 0
     np.testing.assert_allclose(float(a.stability), float(d.stability), rtol=1e-8)
 
@@ -127,20 +130,21 @@ def test_throw_and_the_deprecated_raise_on_failure():
 
 
 @pytest.mark.slow
-def test_kirchhoff_stability_from_the_saddle_point_inertia():
-    """The inextensible column of a rod with ℓ ≠ 1 (so the position and rotation scalings differ):
-    the O(N) value (inertia of the symmetrised saddle-point Jacobian less the constraint count,
-    subspace iteration on the reduced stiffness) equals the dense null-space eigenvalue, and its
-    sign changes across P_cr = π²EI/(4ℓ²) (±10 %, beyond the O(h²) mesh error at N = 8)."""
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_stability_changes_sign_at_the_buckling_load(layout):
+    """The column of a rod with ℓ ≠ 1 (so the position and rotation scalings differ), in every
+    layout (for the Kirchhoff rod the O(N) value is the inertia of the symmetrised saddle-point
+    Jacobian less the constraint count, then subspace iteration on the reduced stiffness): it
+    equals the dense eigenvalue (the null-space one for Kirchhoff), and its sign changes across
+    P_cr = π²EI/(4ℓ²) (±10 %, beyond the O(h²) mesh error at N = 8)."""
     I = np.pi * 0.001**4 / 4
     rod = jb.Rod.straight(0.05, 8, jb.CircularSection(0.001), jb.Material(E=5e6, nu=0.5, rho=2000.0))
-    EI = 5e6 * I
-    Pcr = np.pi**2 * EI / (4 * 0.05**2)
-    mk = lambda f: jb.Scene(rod, loads=(jb.EndForce(jnp.asarray([-f * Pcr, 0.0, 0.0])),),
-                            constraint=jb.Inextensible())
+    Pcr = np.pi**2 * 5e6 * I / (4 * 0.05**2)
     vals = []
     for f in (0.9, 1.1):
-        a, d = solve_static(mk(f)), solve_static(mk(f), stability="dense")
+        sc = layout_scene(layout, rod, F=(-f * Pcr, 0.0, 0.0))
+        a, d = solve_layout(layout, sc), solve_layout(layout, sc, stability="dense")
+        assert bool(a.converged)
         np.testing.assert_allclose(float(a.stability), float(d.stability), rtol=1e-8)
         vals.append(float(a.stability))
     assert vals[0] > 0 > vals[1], vals

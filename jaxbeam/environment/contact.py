@@ -84,7 +84,7 @@ class Friction(eqx.Module):
 
     axial: jax.Array
     transverse: jax.Array
-    stick_velocity: jax.Array = 1e-4
+    stick_velocity: jax.Array | float = 1e-4
 
     def __check_init__(self):
         check_nonnegative("Friction.axial (friction coefficient)", self.axial)

@@ -61,8 +61,9 @@ class AbstractIntegrator(eqx.Module):
     #: and in :func:`jaxbeam.simulate`'s error (its message carries the remedy).
     unconverged_result: ClassVar = RESULTS.newton_unconverged
 
-    def check(self, scene, state) -> None:
-        """Host-side validation before a rollout; raises ``ValueError`` naming the problem."""
+    def check(self, scene, state) -> str | None:
+        """Host-side validation before a rollout; raises ``ValueError`` naming the problem, and
+        returns a report of what was checked (``None``: nothing to report)."""
         return None
 
     @abc.abstractmethod

@@ -146,7 +146,7 @@ class Segment(eqx.Module):
     n_elements: int = eqx.field(static=True)
     section: eqx.Module
     material: Material
-    mu: jax.Array = 0.0
+    mu: jax.Array | float = 0.0
 
     def __check_init__(self):
         check_positive("length (segment)", self.length)
@@ -163,12 +163,12 @@ def graded_rod(segments, magnets=(), *, stiffening=100.0, origin=(0.0, 0.0, 0.0)
     if not segments:
         raise ValueError("segments: a graded rod needs at least one segment")
     dtype = dtype or jnp.result_type(float)
-    s = [np.zeros(1)]
-    props = {k: [] for k in ("EA", "GA", "GA_z", "GJ", "EI", "EI_z", "rhoA", "rhoJ", "mu")}
+    pieces = [np.zeros(1)]
+    props: dict[str, list[jax.Array]] = {k: [] for k in ("EA", "GA", "GA_z", "GJ", "EI", "EI_z", "rhoA", "rhoJ", "mu")}
     offset = 0.0
     for seg in segments:
         n = seg.n_elements
-        s.append(offset + np.linspace(0.0, seg.length, n + 1)[1:])
+        pieces.append(offset + np.linspace(0.0, seg.length, n + 1)[1:])
         offset += seg.length
         A, Iy, Iz, Jt = seg.section.properties()
         E, G, rho = seg.material.E, seg.material.G, seg.material.rho
@@ -181,7 +181,7 @@ def graded_rod(segments, magnets=(), *, stiffening=100.0, origin=(0.0, 0.0, 0.0)
         mu = jnp.asarray(seg.mu, dtype)
         mu = mu * jnp.array([1.0, 0.0, 0.0], dtype) if mu.ndim == 0 else mu
         props["mu"].append(jnp.broadcast_to(mu, (n, 3)))
-    s = np.concatenate(s)
+    s = np.concatenate(pieces)
     d = np.asarray(direction, float)
     d = d / np.linalg.norm(d)
     rest_phi = jnp.asarray(np.asarray(origin, float) + s[:, None] * d, dtype)
