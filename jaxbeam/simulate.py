@@ -554,7 +554,7 @@ def _prepend(first, rest):
 
 def _contact_hint(scene, integrator):
     """What to try when a scene with wall contact fails: the penalty is the stiffest term."""
-    if getattr(scene, "contact", None) is None:
+    if scene.contact is None:
         return ""
     k = concrete(scene.contact.stiffness)
     stiff = f" (stiffness {float(np.max(k)):.3g} N/m²)" if k is not None else ""

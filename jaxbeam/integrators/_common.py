@@ -51,7 +51,7 @@ def state_forces(scene, phi, R, v, omega, t):
     points, so they share one evaluation (and a Newton Jacobian one linearisation of it)."""
     from ..model.energy import applied_forces
 
-    contact = getattr(scene, "contact", None)
+    contact = scene.contact
     if contact is None or contact.friction is None:
         return applied_forces(scene, phi, R, t), rayleigh_forces(scene, phi, R, v, omega, t)
     from ..environment.contact import contact_and_friction_forces

@@ -81,8 +81,8 @@ def _D(scene, phi0, R0, phi1, R1, t_mid, h, which):
 
 def _nonconservative(scene, phi0, R0, phi1, R1, t_mid, h):
     """Loads + damping at the midpoint as (f⁻, f⁺), each (N+1, 6) (or None if there are none)."""
-    friction = getattr(scene, "contact", None) is not None and scene.contact.friction is not None
-    fluid = getattr(scene, "fluid", None) is not None
+    friction = scene.contact is not None and scene.contact.friction is not None
+    fluid = scene.fluid is not None
     if not scene.loads and scene.damping is None and scene.drag is None and not friction and not fluid:
         return None
     rod = scene.rod

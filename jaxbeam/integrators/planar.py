@@ -115,7 +115,7 @@ def check_planar(scene: Scene, atol=1e-12):
         raise ValueError("the planar model does not support constraint=Inextensible(); use the 3D "
                          "GeneralizedAlpha or ImplicitMidpoint for the Kirchhoff rod")
     for part in ("contact", "fluid"):
-        if getattr(scene, part, None) is not None:
+        if getattr(scene, part) is not None:
             raise ValueError(f"the planar model does not support scene.{part} (wall contact, friction and fluid "
                              "forces are 3D terms); use the 3D integrators or solve_static")
     rod = scene.rod

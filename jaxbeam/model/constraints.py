@@ -146,7 +146,7 @@ def project_velocity(scene, phi, R, v, omega):
 def check_constraint(scene, state, rtol=1e-8):
     """Host-side check that ``state`` satisfies the constraint (positions and velocities) of a
     constrained scene; raises ``ValueError`` with the size of the violation and a remedy."""
-    if getattr(scene, "constraint", None) is None:
+    if scene.constraint is None:
         return
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((scene.rod, state))):
         return  # traced (under jit/grad): nothing concrete to check

@@ -58,13 +58,13 @@ def dissipative_forces(scene, phi, R, phi_prev, R_prev, dt, prev_strains=None, t
         if not _static_zero(scene.drag.c_rot):  # (a Python 0: no rotational drag, nothing traced)
             cr = (jnp.broadcast_to(scene.drag.c_rot, w.shape) * w)[:, None] / dt
             tau = tau - cr * jax.vmap(log_so3)(mtm(R_prev, R))
-    contact = getattr(scene, "contact", None)
+    contact = scene.contact
     if contact is not None and contact.friction is not None:  # at the step's mean velocities
         v = (phi - phi_prev) / dt
         omega = jax.vmap(log_so3)(mtm(R_prev, R)) / dt
         ff, tf = friction_forces(contact, rod, phi, R, v, omega, t)
         f, tau = f + ff, tau + tf
-    if getattr(scene, "fluid", None) is not None:
+    if scene.fluid is not None:
         f = f + fluid_drag_forces(scene.fluid, rod, phi, (phi - phi_prev) / dt, t)
     return f, tau
 
@@ -107,13 +107,13 @@ def rayleigh_forces(scene, phi, R, v, omega, t=0.0, friction=None):
     if scene.drag is not None:
         fd, td = drag_force(scene, v, omega)
         f, tau = f + fd, tau + td
-    contact = getattr(scene, "contact", None)
+    contact = scene.contact
     if contact is not None and contact.friction is not None:  # normal force of (φ, R), walls at t
         from ..environment.contact import friction_forces
 
         ff, tf = friction_forces(contact, scene.rod, phi, R, v, omega, t) if friction is None else friction
         f, tau = f + ff, tau + tf
-    if getattr(scene, "fluid", None) is not None:  # drag relative to the flow at t
+    if scene.fluid is not None:  # drag relative to the flow at t
         from ..environment.fluid import fluid_drag_forces
 
         f = f + fluid_drag_forces(scene.fluid, scene.rod, phi, v, t)

@@ -70,14 +70,14 @@ def magnetic_energy(rod: Rod, field, phi, R, t):
 
 def potential_energy(scene, phi, R, t):
     """Elastic + gravity + magnetic potential of the scene; absent terms are not traced."""
-    V = elastic_energy(scene.rod, phi, R, stretch=getattr(scene, "constraint", None) is None)
+    V = elastic_energy(scene.rod, phi, R, stretch=scene.constraint is None)
     if scene.gravity is not None:
         V = V + gravity_energy(scene.rod, scene.gravity, phi)
     if scene.field is not None:
         V = V + magnetic_energy(scene.rod, scene.field, phi, R, t)
-    if getattr(scene, "contact", None) is not None:
+    if scene.contact is not None:
         V = V + contact_energy(scene.contact, scene.rod, phi, t)
-    if getattr(scene, "fluid", None) is not None and scene.gravity is not None:
+    if scene.fluid is not None and scene.gravity is not None:
         V = V + buoyancy_energy(scene.fluid, scene.rod, scene.gravity, phi)
     return V
 
@@ -306,15 +306,15 @@ def applied_forces(scene, phi, R, t, contact=None):
     loads, at time ``t``. Constrained nodes are not masked here. ``contact``: the scene's contact
     forces at ``(φ, t)`` when the caller has them (computed with the friction from one
     evaluation of the obstacles, :func:`jaxbeam.environment.contact.contact_and_friction_forces`)."""
-    f, tau = elastic_forces(scene.rod, phi, R, stretch=getattr(scene, "constraint", None) is None)
+    f, tau = elastic_forces(scene.rod, phi, R, stretch=scene.constraint is None)
     if scene.gravity is not None:
         f = f + scene.rod.node_mass()[:, None] * jnp.asarray(scene.gravity, phi.dtype)
     if scene.field is not None:
         fm, tm = magnetic_forces(scene.rod, scene.field, phi, R, t)
         f, tau = f + fm, tau + tm
-    if getattr(scene, "contact", None) is not None:
+    if scene.contact is not None:
         f = f + (contact_forces(scene.contact, scene.rod, phi, t) if contact is None else contact)
-    if getattr(scene, "fluid", None) is not None and scene.gravity is not None:
+    if scene.fluid is not None and scene.gravity is not None:
         f = f + buoyancy_forces(scene.fluid, scene.rod, scene.gravity, phi)
     fl, tl = load_forces(scene, phi, R, t)
     return f + fl, tau + tl
