@@ -22,7 +22,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jax.scipy.linalg import lu_factor, lu_solve
 
 __all__ = [
     "BlockTridiagonal",
@@ -149,16 +148,42 @@ class BlockLU(eqx.Module):
     """Block LU factors ``A = L U`` of a :class:`BlockTridiagonal` matrix.
 
     ``L`` is block lower bidiagonal with diagonal blocks ``S_i`` (Schur
-    complements, stored as partially pivoted LU ``(lu, piv)``) and sub-diagonal
+    complements, stored as their inverses ``inv[i] = S_i^{-1}``) and sub-diagonal
     blocks ``lower[i] = A[i, i-1]`` (``lower[0] = 0``); ``U`` is unit block upper
     bidiagonal with super-diagonal blocks ``c[i] = S_i^{-1} A[i, i+1]``
-    (``c[n-1] = 0``).
+    (``c[n-1] = 0``). Storing inverses makes every substitution step two small
+    matrix products (no triangular solves, no pivot permutations).
     """
 
     lower: jax.Array  # (n, b, b), zero-padded at the front
-    lu: jax.Array  # (n, b, b)
-    piv: jax.Array  # (n, b) int
+    inv: jax.Array  # (n, b, b)
     c: jax.Array  # (n, b, b), zero at the end
+
+
+def _gauss_jordan(S: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Inverse of a small matrix ``S`` (b, b) by Gauss–Jordan elimination with partial pivoting,
+    unrolled over ``b``; also its pivots (b,) and the number of row swaps.
+
+    The pivots are those of LU with partial pivoting (the rows below the pivot are updated
+    identically; clearing the rows above does not change which row is chosen next), so
+    ``|pivot|`` tests breakdown and ``sign(Π pivots)·(−1)^swaps`` is the sign of ``det S``.
+    Written out rather than calling LAPACK because inside a scan the library route
+    (``getrf``, a loop turning pivots into a permutation, triangular solves) costs about 75
+    XLA:CPU kernels per block in the factorisation and as many in every substitution; with the
+    inverses stored, a block costs about 33 and 19 (a solve at small N is kernel-bound)."""
+    b = S.shape[-1]
+    rows = jnp.arange(b)
+    M = jnp.concatenate([S, jnp.eye(b, dtype=S.dtype)], -1)
+    pivots, swaps = [], jnp.zeros((), jnp.int32)
+    for k in range(b):
+        p = jnp.argmax(jnp.where(rows >= k, jnp.abs(M[:, k]), -1.0))
+        swaps = swaps + (p != k)
+        M = M[jnp.where(rows == k, p, jnp.where(rows == p, k, rows))]
+        d = M[k, k]
+        pivots.append(d)
+        rk = M[k] / d
+        M = jnp.where((rows == k)[:, None], rk[None, :], M - jnp.where(rows == k, 0.0, M[:, k])[:, None] * rk[None, :])
+    return M[:, b:], jnp.stack(pivots), swaps
 
 
 def _negative_pivots(S: jax.Array) -> jax.Array:
@@ -221,23 +246,23 @@ def block_factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscal
         l, d, u, dc = blocks[:4]
         lc = _mm(l, c_prev)
         s = d - lc
-        lu, piv = lu_factor(s)
-        c = lu_solve((lu, piv), u)
+        inv, pivots, swaps = _gauss_jordan(s)
+        c = _mm(inv, u)
         scale = jnp.maximum(jnp.max(jnp.abs(s)), jnp.maximum(jnp.max(jnp.abs(d)), jnp.max(jnp.abs(lc))))
-        ok = jnp.all(jnp.abs(jnp.diagonal(lu)) > rtol * scale)
+        ok = jnp.all(jnp.abs(pivots) > rtol * scale)
         if index == "inertia":
             sd = s * dc[None, :] if rs is None else blocks[4][:, None] * s * dc[None, :]
             idx = _negative_pivots(0.5 * (sd + _mT(sd)))
         elif index == "det_sign":
-            idx = jnp.sum(jnp.diagonal(lu) < 0) + jnp.sum(piv != jnp.arange(b))
+            idx = jnp.sum(pivots < 0) + swaps
         else:
             idx = jnp.zeros((), jnp.int32)
-        return c, (lu, piv, c, ok, idx)
+        return c, (inv, c, ok, idx)
 
     xs = (lower, A.diag.astype(dtype), upper, cs) + (() if rs is None else (rs,))
-    _, (lus, pivs, cs_, oks, idx) = lax.scan(step, jnp.zeros((b, b), dtype), xs)
+    _, (invs, cs_, oks, idx) = lax.scan(step, jnp.zeros((b, b), dtype), xs)
     cs_ = cs_.at[-1].set(0)  # U_{n-1} = 0 by definition; avoids 0 * inf if S_{n-1} is singular
-    f = BlockLU(lower, lus, pivs, cs_)
+    f = BlockLU(lower, invs, cs_)
     if index is None:
         return f, jnp.all(oks)
     total = jnp.sum(idx)
@@ -265,11 +290,11 @@ def block_substitute(f: BlockLU, r: jax.Array) -> jax.Array:
     zero = jnp.zeros((b, k), r.dtype)
 
     def fwd(y_prev, blk):
-        l, lu, piv, ri = blk
-        y = lu_solve((lu, piv), ri - _mm(l, y_prev))
+        l, inv, ri = blk
+        y = _mm(inv, ri - _mm(l, y_prev))
         return y, y
 
-    _, ys = lax.scan(fwd, zero, (f.lower, f.lu, f.piv, r))
+    _, ys = lax.scan(fwd, zero, (f.lower, f.inv, r))
 
     def bwd(x_next, blk):
         c, y = blk
@@ -297,11 +322,11 @@ def _substitute_transpose(f: BlockLU, g: jax.Array) -> jax.Array:
     _, ws = lax.scan(fwd, zero_v, (c_prev, g))
 
     def bwd(z_next, blk):  # L^T z = w
-        l, lu, piv, w = blk
-        z = lu_solve((lu, piv), w - _mm(_mT(l), z_next), trans=1)
+        l, inv, w = blk
+        z = _mm(_mT(inv), w - _mm(_mT(l), z_next))
         return z, z
 
-    _, zs = lax.scan(bwd, zero_v, (l_next, f.lu, f.piv, ws), reverse=True)
+    _, zs = lax.scan(bwd, zero_v, (l_next, f.inv, ws), reverse=True)
     return zs[..., 0] if vec else zs
 
 
@@ -311,8 +336,8 @@ def block_tridiagonal_solve(
     """Solve ``A x = rhs`` for a block-tridiagonal ``A`` in O(n b^3).
 
     Block LU (block Thomas algorithm) with ``lax.scan``: forward elimination,
-    then back substitution.  Each Schur complement is factored with partial
-    pivoting (``lu_factor``), so non-symmetric blocks and blocks with zero
+    then back substitution.  Each Schur complement is inverted with partial
+    pivoting (Gauss–Jordan), so non-symmetric blocks and blocks with zero
     leading entries are fine; there is no pivoting *across* blocks, so the
     method relies on the Schur complements being nonsingular (true e.g. for
     SPD or block diagonally dominant ``A``).

@@ -792,4 +792,4 @@ def empty_factors(n, b, dtype):
     """Placeholder block-LU factors (n blocks of size b) marked invalid, ``(factors, False)``: the
     ``factors`` of a lagged Newton before its first solve."""
     z = jnp.zeros((n, b, b), dtype)
-    return BlockLU(z, z, jnp.zeros((n, b), jnp.int32), z), jnp.asarray(False)
+    return BlockLU(z, z, z), jnp.asarray(False)
