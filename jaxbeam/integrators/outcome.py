@@ -21,6 +21,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
 
 from ..model.scene import RodState
 
@@ -100,14 +101,15 @@ class Solution(eqx.Module):
     is traced (under ``jit``/``grad``/``vmap``, where it cannot run), ``"disabled (…)"``, or
     ``"none (…)"`` for integrators without one."""
 
-    ts: jax.Array
-    states: RodState
-    iterations: jax.Array
-    residual: jax.Array
-    converged: jax.Array
-    failed_step: jax.Array
-    unconverged_step: jax.Array
-    coarse_step: jax.Array
+    # shapes in jaxtyping notation (documentation only); S saves, "*B" batch axes of a vmapped run
+    ts: Float[Array, "*B S"]
+    states: RodState  # fields (*B, S, N+1, ...)
+    iterations: Int[Array, "*B S"]
+    residual: Float[Array, "*B S"]
+    converged: Bool[Array, "*B S"]
+    failed_step: Int[Array, "*B"]
+    unconverged_step: Int[Array, "*B"]
+    coarse_step: Int[Array, "*B"]
     dt: float = eqx.field(static=True)
     t0: float = eqx.field(static=True)
     stability_check: str = eqx.field(static=True, default="")

@@ -13,6 +13,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from .._checks import check_finite, check_nonnegative, check_rotations
 from ..environment.boundary import AbstractBoundary, Clamped, Free
@@ -30,10 +31,12 @@ class RodState(eqx.Module):
     """State of the rod: positions ``phi`` (N+1, 3), rotations ``R`` (N+1, 3, 3), velocities
     ``v`` (N+1, 3) and body angular velocities ``omega`` (N+1, 3). Batch axes go first."""
 
-    phi: jax.Array
-    R: jax.Array
-    v: jax.Array
-    omega: jax.Array
+    # shapes in jaxtyping notation (documentation only: not checked at run time); "*B" are
+    # leading batch or save axes
+    phi: Float[Array, "*B N+1 3"]
+    R: Float[Array, "*B N+1 3 3"]
+    v: Float[Array, "*B N+1 3"]
+    omega: Float[Array, "*B N+1 3"]
 
     def check(self, name="state"):
         """Raise ``ValueError`` naming the field if it holds NaN/inf or a non-rotation."""
