@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.scipy.linalg import lu_factor, lu_solve
 
 __all__ = [
     "BlockTridiagonal",
@@ -151,39 +152,16 @@ class BlockLU(eqx.Module):
     complements, stored as their inverses ``inv[i] = S_i^{-1}``) and sub-diagonal
     blocks ``lower[i] = A[i, i-1]`` (``lower[0] = 0``); ``U`` is unit block upper
     bidiagonal with super-diagonal blocks ``c[i] = S_i^{-1} A[i, i+1]``
-    (``c[n-1] = 0``). Storing inverses makes every substitution step two small
-    matrix products (no triangular solves, no pivot permutations).
+    (``c[n-1] = 0``). Storing inverses (from a partially pivoted LU of each
+    ``S_i``) makes every substitution step two small matrix products: inside a
+    scan, LAPACK's triangular solves with their pivot permutation cost about 75
+    XLA:CPU kernels per block and substitution, the products about 19, and a
+    solve at small N is kernel-bound.
     """
 
     lower: jax.Array  # (n, b, b), zero-padded at the front
     inv: jax.Array  # (n, b, b)
     c: jax.Array  # (n, b, b), zero at the end
-
-
-def _gauss_jordan(S: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Inverse of a small matrix ``S`` (b, b) by Gauss–Jordan elimination with partial pivoting,
-    unrolled over ``b``; also its pivots (b,) and the number of row swaps.
-
-    The pivots are those of LU with partial pivoting (the rows below the pivot are updated
-    identically; clearing the rows above does not change which row is chosen next), so
-    ``|pivot|`` tests breakdown and ``sign(Π pivots)·(−1)^swaps`` is the sign of ``det S``.
-    Written out rather than calling LAPACK because inside a scan the library route
-    (``getrf``, a loop turning pivots into a permutation, triangular solves) costs about 75
-    XLA:CPU kernels per block in the factorisation and as many in every substitution; with the
-    inverses stored, a block costs about 33 and 19 (a solve at small N is kernel-bound)."""
-    b = S.shape[-1]
-    rows = jnp.arange(b)
-    M = jnp.concatenate([S, jnp.eye(b, dtype=S.dtype)], -1)
-    pivots, swaps = [], jnp.zeros((), jnp.int32)
-    for k in range(b):
-        p = jnp.argmax(jnp.where(rows >= k, jnp.abs(M[:, k]), -1.0))
-        swaps = swaps + (p != k)
-        M = M[jnp.where(rows == k, p, jnp.where(rows == p, k, rows))]
-        d = M[k, k]
-        pivots.append(d)
-        rk = M[k] / d
-        M = jnp.where((rows == k)[:, None], rk[None, :], M - jnp.where(rows == k, 0.0, M[:, k])[:, None] * rk[None, :])
-    return M[:, b:], jnp.stack(pivots), swaps
 
 
 def _negative_pivots(S: jax.Array) -> jax.Array:
@@ -246,7 +224,9 @@ def block_factor(A: BlockTridiagonal, rtol, *, index: str | None = None, colscal
         l, d, u, dc = blocks[:4]
         lc = _mm(l, c_prev)
         s = d - lc
-        inv, pivots, swaps = _gauss_jordan(s)
+        lu, piv = lu_factor(s)
+        inv = lu_solve((lu, piv), jnp.eye(b, dtype=s.dtype))
+        pivots, swaps = jnp.diagonal(lu), jnp.sum(piv != jnp.arange(b))
         c = _mm(inv, u)
         scale = jnp.maximum(jnp.max(jnp.abs(s)), jnp.maximum(jnp.max(jnp.abs(d)), jnp.max(jnp.abs(lc))))
         ok = jnp.all(jnp.abs(pivots) > rtol * scale)
@@ -336,8 +316,8 @@ def block_tridiagonal_solve(
     """Solve ``A x = rhs`` for a block-tridiagonal ``A`` in O(n b^3).
 
     Block LU (block Thomas algorithm) with ``lax.scan``: forward elimination,
-    then back substitution.  Each Schur complement is inverted with partial
-    pivoting (Gauss–Jordan), so non-symmetric blocks and blocks with zero
+    then back substitution.  Each Schur complement is inverted through its LU
+    with partial pivoting, so non-symmetric blocks and blocks with zero
     leading entries are fine; there is no pivoting *across* blocks, so the
     method relies on the Schur complements being nonsingular (true e.g. for
     SPD or block diagonally dominant ``A``).
